@@ -1,0 +1,1 @@
+"""Analysis agents for brake-env: regression risk maps and related post-processing."""

@@ -1,0 +1,31 @@
+"""brake-env: fast, validated simulations of a braking driver in a frontal car crash.
+
+The 2D musculoskeletal model of Hardin, Su & van den Bogert (2004) — parameters
+(:class:`ModelParams`), body, muscles, contacts, cabin and crash pulse — integrated by one compiled
+state derivative (:mod:`brake_env.simulator`).
+
+>>> import brake_env
+>>> result = brake_env.simulate_trial([0.2, 0.1, 0.1, 0.6, 0.3, 0.3])  # doctest: +SKIP
+>>> result.pre_impact["pedal_force"], result.peaks["F_AJ"]  # doctest: +SKIP
+"""
+
+from brake_env.model.pulse import CrashPulse, PulseFileError, half_sine_pulse, load_pulse
+from brake_env.params import MUSCLE_NAMES, ModelParams
+from brake_env.simulator.seated import seated_state
+from brake_env.simulator.trial import TrialRecord, TrialResult, simulate_trial, simulate_trials
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "MUSCLE_NAMES",
+    "CrashPulse",
+    "ModelParams",
+    "PulseFileError",
+    "TrialRecord",
+    "TrialResult",
+    "half_sine_pulse",
+    "load_pulse",
+    "seated_state",
+    "simulate_trial",
+    "simulate_trials",
+]

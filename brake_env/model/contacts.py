@@ -1,0 +1,189 @@
+"""Contact elements, friction and belts (SPEC section 4).
+
+Every contact element is a point fixed on a segment that acts against some of the cabin surfaces
+(:mod:`brake_env.model.cabin`).  Penetration ``p`` (m, >= 0) and its rate ``p_dot`` (m/s, positive
+when compressing) are measured along the surface's outward normal.  Element table columns
+are ``EL_*``; laws: ``LAW_FOOT`` F = a p^b + c p^d sgn(p_dot)|p_dot|^e, ``LAW_LINEAR``
+F = k p + c p_dot, both clamped at F >= 0.  Friction on every element opposes the slip velocity v_t:
+F_t = -mu F_n v_t / sqrt(v_t^2 + v0^2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from brake_env.model.cabin import (
+    FLOORPAN,
+    SEAT_BACK,
+    SEAT_PAN,
+    SURF_AX,
+    SURF_AY,
+    SURF_LENGTH,
+    SURF_NX,
+    SURF_NY,
+    SURF_TX,
+    SURF_TY,
+    TOEPAN,
+)
+from brake_env.params import ModelParams
+
+EL_SEG = 0
+EL_LX = 1
+EL_LY = 2
+EL_LAW = 3
+EL_P1 = 4
+EL_P2 = 5
+EL_P3 = 6
+EL_P4 = 7
+EL_P5 = 8
+EL_SURFACES = 9
+EL_GROUP = 10
+EL_COLUMNS = 11
+
+LAW_FOOT = 0
+LAW_LINEAR = 1
+
+GROUP_OTHER = 0
+GROUP_RIGHT_FOOT = 1
+GROUP_RIGHT_REARFOOT = 2
+GROUP_LEFT_FOOT = 3
+
+SEG_HAT = 0
+SEG_THIGH_R = 1
+SEG_FOOT_R = 3
+SEG_THIGH_L = 4
+SEG_FOOT_L = 6
+
+
+def foot_element_positions(params: ModelParams) -> list[tuple[float, bool]]:
+    """Foot-frame x (m) of the plantar elements and whether each is a rearfoot element: centres
+    of equal sub-intervals of each region of the heel-to-toe line."""
+    b = params.body
+    span = b.toe_x - b.heel_x
+    out = []
+    for region, (start, end, count) in enumerate(params.contacts.foot_regions):
+        for k in range(int(count)):
+            frac = start + (end - start) * (k + 0.5) / count
+            out.append((b.heel_x + frac * span, region == 0))
+    return out
+
+
+def element_table(params: ModelParams) -> np.ndarray:
+    """(n_elements, EL_COLUMNS) table of all contact elements."""
+    c = params.contacts
+    b = params.body
+    rows = []
+    foot_surfaces = (1 << FLOORPAN) | (1 << TOEPAN)
+    for seg, side_group in ((SEG_FOOT_R, GROUP_RIGHT_FOOT), (SEG_FOOT_L, GROUP_LEFT_FOOT)):
+        for x, rear in foot_element_positions(params):
+            group = GROUP_RIGHT_REARFOOT if rear and side_group == GROUP_RIGHT_FOOT else side_group
+            rows.append((seg, x, b.plantar_y, LAW_FOOT, c.foot_a, c.foot_b, c.foot_c, c.foot_d,
+                         c.foot_e, foot_surfaces, group))
+    for seg in (SEG_THIGH_R, SEG_THIGH_L):
+        for k in range(c.thigh_count):
+            along = -c.thigh_extent * b.thigh.length * k / (c.thigh_count - 1)
+            rows.append((seg, -c.thigh_offset, along, LAW_LINEAR, c.thigh_stiffness,
+                         c.thigh_damping, 0.0, 0.0, 0.0, 1 << SEAT_PAN, GROUP_OTHER))
+    for x, y in c.back_points:
+        rows.append((SEG_HAT, x, y, LAW_LINEAR, c.back_stiffness, c.back_damping, 0.0, 0.0, 0.0,
+                     1 << SEAT_BACK, GROUP_OTHER))
+    return np.array(rows, dtype=np.float64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def smooth_power(rate, exponent, v_smooth):
+    """sgn(rate) |rate|^exponent, replaced below |rate| < v_smooth by the odd cubic that matches
+    its value and slope at v_smooth (keeps the law Lipschitz); returns (value, derivative)."""
+    r = abs(rate)
+    if r >= v_smooth:
+        value = r ** exponent
+        slope = exponent * value / r
+    else:
+        scale = v_smooth ** exponent
+        x = r / v_smooth
+        a = 0.5 * (3.0 - exponent)
+        b = 0.5 * (exponent - 1.0)
+        value = scale * (a * x + b * x * x * x)
+        slope = scale * (a + 3.0 * b * x * x) / v_smooth
+    return (value if rate >= 0.0 else -value), slope
+
+
+@njit(cache=True, nogil=True, inline="always")
+def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
+    """Normal force (N, >= 0) of one element and dF/dp_dot (N s/m) at penetration p > 0 (m).
+
+    ``LAW_FOOT``: p1..p5 = a, b, c, d, e; ``LAW_LINEAR``: p1, p2 = k, c."""
+    if law == LAW_FOOT:
+        log_p = np.log(p)
+        pd = np.exp(p4 * log_p)
+        g, dg = smooth_power(p_dot, p5, v_smooth)
+        force = p1 * np.exp(p2 * log_p) + p3 * pd * g
+        slope = p3 * pd * dg
+    else:
+        force = p1 * p + p2 * p_dot
+        slope = p2
+    if force <= 0.0:
+        return 0.0, 0.0
+    return force, slope
+
+
+@njit(cache=True, nogil=True, inline="always")
+def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_smooth):
+    """Force (fx, fy) of surface k on element e, a point at (px, py) moving at (vx, vy), with the
+    normal force and the damping coefficients (c_n, c_t) >= 0 of the linearised law
+    dF/dv = -(c_n n n^T + c_t t t^T).  Zero when the point is outside the segment or not
+    penetrating.  (Indices rather than row views: views cost reference counting in the hot
+    loop.)"""
+    dx = px - surfaces[k, SURF_AX]
+    dy = py - surfaces[k, SURF_AY]
+    tx = surfaces[k, SURF_TX]
+    ty = surfaces[k, SURF_TY]
+    nx = surfaces[k, SURF_NX]
+    ny = surfaces[k, SURF_NY]
+    p = -(dx * nx + dy * ny)
+    if p <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    along = dx * tx + dy * ty
+    if along < 0.0 or along > surfaces[k, SURF_LENGTH]:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    p_dot = -(vx * nx + vy * ny)
+    fn, c_n = normal_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],
+                           elements[e, EL_P2], elements[e, EL_P3], elements[e, EL_P4],
+                           elements[e, EL_P5], v_smooth)
+    if fn == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    vt = vx * tx + vy * ty
+    root = np.sqrt(vt * vt + v0 * v0)
+    ft = -friction * fn * vt / root
+    c_t = friction * fn * v0 * v0 / (root * root * root)
+    return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t
+
+
+@njit(cache=True, nogil=True)
+def toepan_heel_distance(hx, hy, surfaces):
+    """Horizontal distance (m) from the point (hx, hy) to the toepan line, positive when the point
+    is behind (rearward of) the toepan."""
+    t = surfaces[TOEPAN]
+    return surf_x_at_height(t, hy) - hx
+
+
+@njit(cache=True, nogil=True)
+def surf_x_at_height(surf, y):
+    """x (m) of the surface's line at height y (the line must not be horizontal)."""
+    return surf[SURF_AX] + (y - surf[SURF_AY]) * surf[SURF_TX] / surf[SURF_TY]
+
+
+@njit(cache=True, nogil=True)
+def belt_force(px, py, anchor_x, anchor_y, rest_length, stiffness):
+    """Tension-only linear belt from the anchor to a body point; returns (fx, fy, tension) of the
+    force on the body point (N).  A non-positive rest length means the belt is not locked."""
+    if rest_length <= 0.0:
+        return 0.0, 0.0, 0.0
+    dx = anchor_x - px
+    dy = anchor_y - py
+    length = np.sqrt(dx * dx + dy * dy)
+    if length <= rest_length:
+        return 0.0, 0.0, 0.0
+    tension = stiffness * (length - rest_length)
+    return tension * dx / length, tension * dy / length, tension

@@ -1,0 +1,439 @@
+"""The parameter record: every number of the model in one serializable, hashable object.
+
+Defaults are those of ``SPEC.md`` (Hardin, Su & van den Bogert 2004 and the defaults the spec marks
+[default]).  All values are SI (m, s, kg, N, rad) unless a field name says otherwise (``_deg``).
+
+The record is a tree of frozen dataclasses.  ``ModelParams.to_json()`` / ``from_json()`` round-trip
+exactly and ``ModelParams.hash`` is a stable digest of the canonical JSON, used to key caches and to
+stamp output files with the parameters that produced them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+GRAVITY = 9.81
+"""Gravitational acceleration used by the publication (m/s^2)."""
+
+MUSCLE_NAMES = (
+    "glutei",
+    "hamstrings",
+    "rectus_femoris",
+    "vasti",
+    "gastrocnemius",
+    "soleus",
+)
+"""The six right-leg muscles in the publication's (Table 1) order; also the action order."""
+
+SEGMENT_NAMES = (
+    "hat",
+    "thigh_r",
+    "shank_r",
+    "foot_r",
+    "thigh_l",
+    "shank_l",
+    "foot_l",
+)
+"""The seven rigid segments; index = segment id used by the compiled model."""
+
+COORDINATE_NAMES = (
+    "x_hip",
+    "y_hip",
+    "theta_hat",
+    "theta_hip_r",
+    "theta_knee_r",
+    "theta_ankle_r",
+    "theta_hip_l",
+    "theta_knee_l",
+    "theta_ankle_l",
+)
+"""Generalized coordinates q (SPEC section 0)."""
+
+
+@dataclass(frozen=True)
+class SegmentParams:
+    """One rigid segment.
+
+    ``com`` is the centre of mass in the segment frame (m).  Long segments (HAT, thigh, shank) have
+    their frame at the proximal joint with +y pointing from the distal end toward the proximal
+    joint for the legs and toward the shoulder for the HAT; the foot frame has its origin at the
+    ankle with +x toward the toes and +y up when the foot is flat (SPEC section 1).
+    """
+
+    mass: float
+    length: float
+    com: tuple[float, float]
+    inertia: float
+
+
+def _winter_segment(mass_fraction: float, length_fraction: float, com_fraction: float,
+                    gyration: float, body_mass: float, height: float, *, upward: bool
+                    ) -> SegmentParams:
+    mass = mass_fraction * body_mass
+    length = length_fraction * height
+    com_y = com_fraction * length if upward else -com_fraction * length
+    return SegmentParams(mass=mass, length=length, com=(0.0, com_y),
+                         inertia=mass * (gyration * length) ** 2)
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """Segment parameters (SPEC section 1): Winter's table scaled to a 50th percentile male."""
+
+    body_mass: float = 76.6
+    height: float = 1.75
+    hat: SegmentParams = field(default_factory=lambda: _winter_segment(
+        0.678, 0.28, 0.626, 0.496, 76.6, 1.75, upward=True))
+    thigh: SegmentParams = field(default_factory=lambda: _winter_segment(
+        0.100, 0.245, 0.433, 0.323, 76.6, 1.75, upward=False))
+    shank: SegmentParams = field(default_factory=lambda: _winter_segment(
+        0.0465, 0.246, 0.433, 0.302, 76.6, 1.75, upward=False))
+    foot: SegmentParams = field(default_factory=lambda: SegmentParams(
+        mass=0.0145 * 76.6, length=0.152 * 1.75, com=(0.0747, -0.0341),
+        inertia=0.0145 * 76.6 * (0.475 * 0.152 * 1.75) ** 2))
+    heel_x: float = -0.0583
+    """Heel point (posterior calcaneus), foot-frame x (m)."""
+    toe_x: float = 0.1577
+    """Toe point, foot-frame x (m)."""
+    plantar_y: float = -0.0683
+    """Plantar line, foot-frame y (m)."""
+    gravity: float = GRAVITY
+
+    @property
+    def weight(self) -> float:
+        """Body weight (N)."""
+        return self.body_mass * self.gravity
+
+
+@dataclass(frozen=True)
+class MuscleParams:
+    """Hill-type muscle parameters (SPEC section 2, Table 1 of the publication).
+
+    Every tuple is in :data:`MUSCLE_NAMES` order.  Moment arms (m) are positive when the muscle
+    turns the distal segment counter-clockwise (hip flexion, knee extension, ankle dorsiflexion).
+    """
+
+    max_force: tuple[float, ...] = (1705.0, 1770.0, 663.0, 7403.0, 1639.0, 3883.0)
+    length_at_zero: tuple[float, ...] = (0.271, 0.383, 0.474, 0.271, 0.404, 0.201)
+    slack_length: tuple[float, ...] = (0.157, 0.334, 0.398, 0.223, 0.420, 0.245)
+    optimal_length: tuple[float, ...] = (0.200, 0.104, 0.081, 0.093, 0.055, 0.055)
+    width: tuple[float, ...] = (0.625, 1.197, 1.443, 0.627, 0.888, 1.039)
+    moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
+    moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
+    moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
+    ankle_length_offset: bool = True
+    """[default] Measure the ankle angle of the length table from a foot in line with the shank
+    (phi_ankle + pi/2).  With False the table is taken literally (ankle muscles stay slack)."""
+    see_strain_at_max_force: float = 0.04
+    fv_a: float = 0.25
+    """Hill's curvature constant A of the concentric force-velocity curve."""
+    fv_gmax: float = 1.5
+    """Eccentric force asymptote (multiple of the isometric force)."""
+    max_velocity: float = 10.0
+    """Maximal shortening velocity (optimal lengths per second)."""
+    damping: float = 0.001
+    """CE damping beta (Fmax per optimal length per second)."""
+    activation_time: float = 0.010
+    deactivation_time: float = 0.040
+    min_stimulation: float = 0.005
+    """Floor of stimulation and activation; also the relaxed (seated) stimulation."""
+    ce_guard_length: float = 0.1
+    """Guard L_CE > 0 (optimal lengths): below it F1 fades smoothly to zero at zero length."""
+    activation_dynamics: bool = True
+    """[default] First-order activation dynamics; False makes activation equal stimulation."""
+
+    @property
+    def n(self) -> int:
+        return len(self.max_force)
+
+
+@dataclass(frozen=True)
+class PassiveParams:
+    """Passive joint moments (SPEC section 3): Riener & Edrich (1999) plus damping and stops.
+
+    ``range_of_motion_deg`` is (lower, upper) for hip, knee and ankle in the model's angle
+    convention (deg).  Inside it the double-exponential model is used as published; beyond it the
+    exponentials are evaluated at the limit and a quadratic stop of ``stop_stiffness`` is added,
+    which keeps the moments finite and physical at any angle.
+    """
+
+    joint_damping: float = 0.5
+    """Viscous joint damping (N m s/rad), every joint of both legs."""
+    range_of_motion_deg: tuple[tuple[float, float], ...] = ((-30.0, 160.0), (-160.0, 5.0),
+                                                            (-60.0, 60.0))
+    stop_stiffness: float = 1000.0
+    """Quadratic range-of-motion stop (N m/rad^2) outside ``range_of_motion_deg``."""
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Contact elements, friction and belts (SPEC section 4)."""
+
+    foot_regions: tuple[tuple[float, float, int], ...] = ((0.0, 0.3, 8), (0.3, 0.6, 6),
+                                                          (0.6, 1.0, 8))
+    """[default] (start, end, count) of rearfoot, midfoot and forefoot elements as fractions of
+    the heel-to-toe length; elements sit at the centres of equal sub-intervals of each region."""
+    foot_a: float = 8839.0
+    foot_b: float = 1.066
+    foot_c: float = 376.8
+    foot_d: float = 0.4456
+    foot_e: float = 0.3896
+    thigh_count: int = 30
+    thigh_extent: float = 0.85
+    """Thigh elements run from the hip to this fraction of the thigh length."""
+    thigh_offset: float = 0.07
+    """Posterior offset of the thigh elements from the thigh axis (m)."""
+    thigh_stiffness: float = 657.12
+    thigh_damping: float = 57.92
+    back_points: tuple[tuple[float, float], ...] = ((-0.09, 0.08), (-0.10, 0.40))
+    """[default] L5 and T4 points of the back in the HAT frame (m)."""
+    back_stiffness: float = 19715.0
+    back_damping: float = 1737.5
+    friction: float = 1.0
+    friction_velocity: float = 0.05
+    """[default] Regularisation velocity v0 of the friction law (m/s)."""
+    velocity_smoothing: float = 1e-3
+    """Velocity (m/s) below which |p_dot|^e of the foot damping is replaced by its tangent-matched
+    odd polynomial; keeps the law Lipschitz (stiff integrators need it) while changing the force by
+    less than c p^d (1e-3)^e."""
+
+
+@dataclass(frozen=True)
+class BeltParams:
+    """Lap and shoulder belt (SPEC section 4). Anchors in the vehicle frame, points in the HAT
+    frame (m)."""
+
+    lap_anchor: tuple[float, float] = (-0.95, 0.10)
+    lap_point: tuple[float, float] = (0.12, 0.10)
+    lap_strain_at_reference: float = 0.15
+    shoulder_anchor: tuple[float, float] = (-1.10, 0.95)
+    shoulder_point: tuple[float, float] = (0.11, 0.30)
+    shoulder_strain_at_reference: float = 1.00
+    reference_force: float = 11120.0
+    slack: float = 0.0
+    """[default] The retractors lock at impact: before it the belts carry no force, at impact
+    their rest length becomes the anchor-to-point distance plus this slack (m; 0 = snug, no
+    pretension)."""
+
+
+@dataclass(frozen=True)
+class CabinParams:
+    """Vehicle-frame line segments of the cabin (SPEC section 5), (x, y) in m.
+
+    The ``*_start``/``*_end`` order fixes each surface's outward normal: it points to the left of
+    the direction start -> end, i.e. into the cabin.
+    """
+
+    floorpan: tuple[tuple[float, float], tuple[float, float]] = ((-0.60, 0.0), (0.0, 0.0))
+    toepan: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.30, 0.30))
+    seat_pan: tuple[tuple[float, float], tuple[float, float]] = ((-0.88, 0.17), (-0.40, 0.29))
+    seat_back: tuple[tuple[float, float], tuple[float, float]] = ((-1.155, 0.759), (-0.88, 0.17))
+
+    @property
+    def seat_bight(self) -> tuple[float, float]:
+        return self.seat_pan[0]
+
+
+@dataclass(frozen=True)
+class ProtocolParams:
+    """Braking trial and crash protocol (SPEC section 7)."""
+
+    seated_duration: float = 2.0
+    ramp_duration: float = 0.5
+    hold_duration: float = 0.5
+    crash_margin: float = 0.05
+    """[default] The crash window is the pulse duration plus this margin (s)."""
+    max_pedal_force: float = 1200.0
+    max_heel_distance: float = 0.30
+    max_hat_com_height: float = 0.60
+    initial_posture_deg: tuple[float, ...] = (0.0, 0.0, 22.0, 78.0, -72.0, -13.0, 78.0, -72.0,
+                                              -13.0)
+    """Starting guess of the relaxed seated phase: q with the angles in deg (x, y of the hip are
+    replaced by ``initial_hip``)."""
+    initial_hip: tuple[float, float] = (-0.73, 0.295)
+
+    @property
+    def braking_duration(self) -> float:
+        return self.ramp_duration + self.hold_duration
+
+    @property
+    def impact_time(self) -> float:
+        return self.seated_duration + self.ramp_duration + self.hold_duration
+
+
+@dataclass(frozen=True)
+class IntegratorParams:
+    """Adaptive linearly implicit (ROS2 W-method) integrator settings (SPEC section 9)."""
+
+    rtol: float = 1e-3
+    atol_position: float = 1e-5
+    """Absolute tolerance of coordinates (m or rad)."""
+    atol_velocity: float = 1e-3
+    atol_muscle_length: float = 1e-6
+    atol_activation: float = 1e-4
+    max_step: float = 2e-3
+    """Largest step (s) before impact."""
+    max_step_crash: float = 2e-4
+    """Largest step (s) during the crash; also bounds the time resolution of the peaks."""
+    min_step: float = 1e-9
+    """A step below this ends the trial as unstable."""
+    max_steps: int = 200_000
+    pulse_sample_dt: float = 1e-4
+    """The crash pulse is resampled on this uniform grid (s) for the compiled model."""
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Every parameter of the model, with SPEC.md defaults.
+
+    Examples
+    --------
+    >>> p = ModelParams()
+    >>> ModelParams.from_json(p.to_json()) == p
+    True
+    >>> q = p.replace(muscles={"damping": 0.002})
+    >>> q.hash != p.hash
+    True
+    """
+
+    body: BodyParams = field(default_factory=BodyParams)
+    muscles: MuscleParams = field(default_factory=MuscleParams)
+    passive: PassiveParams = field(default_factory=PassiveParams)
+    contacts: ContactParams = field(default_factory=ContactParams)
+    belts: BeltParams = field(default_factory=BeltParams)
+    cabin: CabinParams = field(default_factory=CabinParams)
+    protocol: ProtocolParams = field(default_factory=ProtocolParams)
+    integrator: IntegratorParams = field(default_factory=IntegratorParams)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self, indent: int | None = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelParams:
+        return _build(cls, data, "ModelParams")
+
+    @classmethod
+    def from_json(cls, text: str) -> ModelParams:
+        return cls.from_dict(json.loads(text))
+
+    @property
+    def hash(self) -> str:
+        """Stable 16-hex-digit digest of the canonical JSON (independent of dict order)."""
+        canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+    def replace(self, **groups: dict[str, Any]) -> ModelParams:
+        """Return a copy with some fields of some groups replaced, e.g.
+        ``p.replace(contacts={"friction": 0.8})``."""
+        changed = {}
+        for name, values in groups.items():
+            if name not in {f.name for f in dataclasses.fields(self)}:
+                raise ValueError(f"ModelParams has no parameter group {name!r}")
+            group = getattr(self, name)
+            unknown = set(values) - {f.name for f in dataclasses.fields(group)}
+            if unknown:
+                raise ValueError(f"{type(group).__name__} has no parameter(s) {sorted(unknown)}")
+            changed[name] = dataclasses.replace(group, **values)
+        return dataclasses.replace(self, **changed)
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    """Rebuild a (nested) dataclass from plain JSON data, turning lists back into tuples."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected an object, got {type(data).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(known)
+    if unknown:
+        raise ValueError(f"{path}: unknown parameter(s) {sorted(unknown)}")
+    kwargs = {}
+    for name, value in data.items():
+        sub = _DATACLASS_FIELDS.get((cls, name))
+        kwargs[name] = _build(sub, value, f"{path}.{name}") if sub else _tuplify(value)
+    return cls(**kwargs)
+
+
+def _tuplify(value: Any) -> Any:
+    if isinstance(value, list):
+        return tuple(_tuplify(v) for v in value)
+    return value
+
+
+_DATACLASS_FIELDS = {
+    (ModelParams, "body"): BodyParams,
+    (ModelParams, "muscles"): MuscleParams,
+    (ModelParams, "passive"): PassiveParams,
+    (ModelParams, "contacts"): ContactParams,
+    (ModelParams, "belts"): BeltParams,
+    (ModelParams, "cabin"): CabinParams,
+    (ModelParams, "protocol"): ProtocolParams,
+    (ModelParams, "integrator"): IntegratorParams,
+    (BodyParams, "hat"): SegmentParams,
+    (BodyParams, "thigh"): SegmentParams,
+    (BodyParams, "shank"): SegmentParams,
+    (BodyParams, "foot"): SegmentParams,
+}
+
+
+def _validate(p: ModelParams) -> None:
+    """Reject values that cannot be physical, naming the parameter."""
+
+    def positive(path: str, value: float) -> None:
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{path} must be a finite positive number, got {value!r}")
+
+    for name in ("hat", "thigh", "shank", "foot"):
+        seg = getattr(p.body, name)
+        for attr in ("mass", "length", "inertia"):
+            positive(f"body.{name}.{attr}", getattr(seg, attr))
+    positive("body.gravity", p.body.gravity)
+    m = p.muscles
+    n = m.n
+    for attr in ("max_force", "length_at_zero", "slack_length", "optimal_length", "width",
+                 "moment_arm_hip", "moment_arm_knee", "moment_arm_ankle"):
+        values = getattr(m, attr)
+        if len(values) != n or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"muscles.{attr} must hold {n} finite numbers, got {values!r}")
+    for attr in ("max_force", "slack_length", "optimal_length", "width"):
+        for i, v in enumerate(getattr(m, attr)):
+            positive(f"muscles.{attr}[{MUSCLE_NAMES[i] if n == 6 else i}]", v)
+    for attr in ("see_strain_at_max_force", "fv_a", "max_velocity", "damping",
+                 "activation_time", "deactivation_time", "min_stimulation", "ce_guard_length"):
+        positive(f"muscles.{attr}", getattr(m, attr))
+    if not m.fv_gmax > 1.0:
+        raise ValueError(f"muscles.fv_gmax must exceed 1, got {m.fv_gmax!r}")
+    if not m.min_stimulation < 1.0:
+        raise ValueError(f"muscles.min_stimulation must be below 1, got {m.min_stimulation!r}")
+    c = p.contacts
+    for attr in ("foot_a", "foot_b", "foot_c", "foot_d", "foot_e", "thigh_stiffness",
+                 "back_stiffness", "friction_velocity", "velocity_smoothing"):
+        positive(f"contacts.{attr}", getattr(c, attr))
+    if c.friction < 0 or not math.isfinite(c.friction):
+        raise ValueError(f"contacts.friction must be >= 0, got {c.friction!r}")
+    for k, (start, end, count) in enumerate(c.foot_regions):
+        if not (0.0 <= start < end <= 1.0) or int(count) != count or count < 1:
+            raise ValueError(f"contacts.foot_regions[{k}] = {(start, end, count)!r} must be "
+                             "(start, end, count) with 0 <= start < end <= 1 and count >= 1")
+    pr = p.protocol
+    for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin"):
+        positive(f"protocol.{attr}", getattr(pr, attr))
+    if len(pr.initial_posture_deg) != 9:
+        raise ValueError("protocol.initial_posture_deg must hold 9 numbers (q, angles in deg)")
+    it = p.integrator
+    for attr in ("rtol", "atol_position", "atol_velocity", "atol_muscle_length",
+                 "atol_activation", "max_step", "max_step_crash", "min_step",
+                 "pulse_sample_dt"):
+        positive(f"integrator.{attr}", getattr(it, attr))
+    positive("passive.stop_stiffness", p.passive.stop_stiffness)
+    if not (math.isfinite(p.belts.slack) and p.belts.slack >= 0):
+        raise ValueError(f"belts.slack must be >= 0, got {p.belts.slack!r}")

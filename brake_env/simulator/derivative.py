@@ -1,0 +1,488 @@
+"""The state derivative: the one implementation of the model's dynamics that every trial, batch
+and environment integrates (SPEC section 9).
+
+State ``y`` (30,): ``q`` (9) generalized coordinates (m, rad), ``q_dot`` (9), CE lengths (6, m)
+and activations (6) of the right-leg muscles.  Inputs: stimulation ``u`` (6, in [0, 1]), vehicle
+acceleration (m/s^2, x forward, negative when braking/crashing) and the belts' rest lengths (m;
+<= 0 while the retractors are unlocked).
+
+Besides ``y_dot``, :func:`state_derivative` fills a diagnostics vector (``D_*`` indices: contact,
+belt and muscle forces, the four crash outputs, pre-impact variables) and, when asked, the pieces
+of the Jacobian the linearly implicit integrator uses: the generalized damping matrix
+``dQ/dq_dot`` of contacts and joints (9, 9), the mass matrix, and the diagonal d(y_dot)/dy of the
+CE lengths and activations.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from brake_env.model.body import (
+    N_COORDS,
+    N_SEGMENTS,
+    SEG_CX,
+    SEG_CY,
+    SEG_MASS,
+    cholesky_solve,
+    com_jacobian,
+    kinematics,
+    mass_matrix_and_bias,
+    segment_table,
+)
+from brake_env.model.cabin import (
+    SEAT_PAN,
+    SURF_NX,
+    SURF_NY,
+    SURF_TX,
+    SURF_TY,
+    TOEPAN,
+    surface_table,
+)
+from brake_env.model.contacts import (
+    EL_GROUP,
+    EL_LX,
+    EL_LY,
+    EL_SEG,
+    EL_SURFACES,
+    GROUP_RIGHT_REARFOOT,
+    SEG_FOOT_R,
+    SEG_HAT,
+    belt_force,
+    element_table,
+    surface_contact,
+    toepan_heel_distance,
+)
+from brake_env.model.muscles import (
+    CONST_ACT_DYNAMICS,
+    CONST_U_MIN,
+    MUS_D_ANKLE,
+    MUS_D_HIP,
+    MUS_D_KNEE,
+    activation_rate,
+    muscle_state,
+    muscle_table,
+    musculotendon_length,
+)
+from brake_env.model.passive import passive_moments, passive_table
+from brake_env.params import ModelParams
+
+N_MUSCLES = 6
+IQ = 0
+IQD = 9
+ILCE = 18
+IACT = 24
+N_STATE = 30
+
+JAC_DCE = 0
+JAC_DACT = 6
+JAC_KSEE = 12
+JAC_DCE_DMT = 18
+N_JAC = 24
+
+SC_GRAVITY = 0
+SC_FRICTION = 1
+SC_V0 = 2
+SC_VSMOOTH = 3
+SC_LAP_AX = 4
+SC_LAP_AY = 5
+SC_LAP_PX = 6
+SC_LAP_PY = 7
+SC_LAP_STRAIN = 8
+SC_SH_AX = 9
+SC_SH_AY = 10
+SC_SH_PX = 11
+SC_SH_PY = 12
+SC_SH_STRAIN = 13
+SC_BELT_FREF = 14
+SC_HEEL_X = 15
+SC_PLANTAR_Y = 16
+SC_BIGHT_Y = 17
+SC_COUNT = 18
+
+D_PEDAL_X = 0
+D_PEDAL_Y = 1
+D_REAR_X = 2
+D_REAR_Y = 3
+D_F_AT = 4
+D_SHANK_UX = 5
+D_SHANK_UY = 6
+D_JOINT_X = 7
+D_JOINT_Y = 8
+D_BF = 9
+D_F_RF = 10
+D_F_CF = 11
+D_F_AJ = 12
+D_HD = 13
+D_HAT_HEIGHT = 14
+D_LAP = 15
+D_SHOULDER = 16
+D_EXT_X = 17
+D_EXT_Y = 18
+D_ACCEL = 19
+D_SEAT_X = 20
+D_SEAT_Y = 21
+D_MUSCLE = 22
+D_ACTIVATION = 28
+N_DIAG = 34
+
+DIAG_NAMES = (
+    "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
+    "shank_axis_x", "shank_axis_y", "ankle_joint_force_x", "ankle_joint_force_y", "pedal_force",
+    "F_RF", "F_CF", "F_AJ", "heel_distance", "hat_com_height", "lap_belt_force",
+    "shoulder_belt_force", "external_force_x", "external_force_y", "vehicle_acceleration",
+    "seat_force_x", "seat_force_y",
+    "force_glutei", "force_hamstrings", "force_rectus_femoris", "force_vasti",
+    "force_gastrocnemius", "force_soleus",
+    "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
+    "activation_vasti", "activation_gastrocnemius", "activation_soleus",
+)
+"""Names (and units by convention: N, m, m/s^2) of the diagnostics vector."""
+
+
+class CompiledModel(NamedTuple):
+    """The parameter record as the arrays the compiled kernels read."""
+
+    segments: np.ndarray
+    muscles: np.ndarray
+    muscle_const: np.ndarray
+    passive: np.ndarray
+    elements: np.ndarray
+    surfaces: np.ndarray
+    scalars: np.ndarray
+
+
+def compile_model(params: ModelParams) -> CompiledModel:
+    """Turn a :class:`~brake_env.params.ModelParams` into the arrays of the compiled model."""
+    muscles, const = muscle_table(params)
+    b, c, belts = params.body, params.contacts, params.belts
+    sc = np.zeros(SC_COUNT)
+    sc[SC_GRAVITY] = b.gravity
+    sc[SC_FRICTION] = c.friction
+    sc[SC_V0] = c.friction_velocity
+    sc[SC_VSMOOTH] = c.velocity_smoothing
+    sc[SC_LAP_AX:SC_LAP_AY + 1] = belts.lap_anchor
+    sc[SC_LAP_PX:SC_LAP_PY + 1] = belts.lap_point
+    sc[SC_LAP_STRAIN] = belts.lap_strain_at_reference
+    sc[SC_SH_AX:SC_SH_AY + 1] = belts.shoulder_anchor
+    sc[SC_SH_PX:SC_SH_PY + 1] = belts.shoulder_point
+    sc[SC_SH_STRAIN] = belts.shoulder_strain_at_reference
+    sc[SC_BELT_FREF] = belts.reference_force
+    sc[SC_HEEL_X] = b.heel_x
+    sc[SC_PLANTAR_Y] = b.plantar_y
+    sc[SC_BIGHT_Y] = params.cabin.seat_bight[1]
+    return CompiledModel(segment_table(params), muscles, const, passive_table(params),
+                         element_table(params), surface_table(params), sc)
+
+
+class Workspace(NamedTuple):
+    phi: np.ndarray
+    omega: np.ndarray
+    origin: np.ndarray
+    origin_vel: np.ndarray
+    j_origin: np.ndarray
+    j_phi: np.ndarray
+    bias_origin: np.ndarray
+    seg_force: np.ndarray
+    seg_damping: np.ndarray
+    Q: np.ndarray
+    chol: np.ndarray
+    jc: np.ndarray
+    cos_phi: np.ndarray
+    sin_phi: np.ndarray
+    sj: np.ndarray
+
+
+@njit(cache=True, nogil=True)
+def make_workspace():
+    """Scratch arrays of one derivative evaluation (one per thread)."""
+    return (np.empty(N_SEGMENTS), np.empty(N_SEGMENTS), np.empty((N_SEGMENTS, 2)),
+            np.empty((N_SEGMENTS, 2)), np.empty((N_SEGMENTS, 2, N_COORDS)),
+            np.empty((N_SEGMENTS, N_COORDS)), np.empty((N_SEGMENTS, 2)),
+            np.empty((N_SEGMENTS, 3)), np.empty((N_SEGMENTS, 3, 3)), np.empty(N_COORDS),
+            np.empty((N_COORDS, N_COORDS)), np.empty((2, N_COORDS)), np.empty(N_SEGMENTS),
+            np.empty(N_SEGMENTS), np.empty((3, N_COORDS)))
+
+
+@njit(cache=True, nogil=True)
+def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want_jac, M, damping,
+                     diag_jac):
+    """Evaluate y_dot (30,) and diagnostics (N_DIAG,) at state y.
+
+    Parameters
+    ----------
+    y : (30,) state; u : (6,) stimulation; vehicle_accel : m/s^2; belt_rest : (2,) lap and
+    shoulder rest lengths (m, <= 0 = unlocked); model : CompiledModel; ws : Workspace.
+    want_jac : also fill ``damping`` (9, 9) = dQ/dq_dot (symmetric, negative semi-definite) and
+    ``diag_jac`` (N_JAC,): d(dL_CE/dt)/dL_CE, d(da/dt)/da, SEE stiffness dF/dL_SEE (N/m) and
+    d(dL_CE/dt)/dL_mt per muscle (``JAC_*`` offsets).  ``M`` (9, 9) always receives the mass
+    matrix.
+
+    Returns
+    -------
+    bool: False if the mass matrix is not positive definite or anything is non-finite.
+    """
+    segments, muscles, mconst, passive, elements, surfaces, sc = model
+    (phi, omega, origin, origin_vel, j_origin, j_phi, bias_origin, seg_force, seg_damping, Q,
+     chol, jc, cos_phi, sin_phi, sj) = ws
+    q = y[IQ:IQ + N_COORDS]
+    qd = y[IQD:IQD + N_COORDS]
+    kinematics(q, qd, segments, phi, omega, origin, origin_vel, j_origin, j_phi, bias_origin)
+    for s in range(N_SEGMENTS):
+        cos_phi[s] = np.cos(phi[s])
+        sin_phi[s] = np.sin(phi[s])
+        for k in range(3):
+            seg_force[s, k] = 0.0
+            if want_jac:
+                for m in range(3):
+                    seg_damping[s, k, m] = 0.0
+    for k in range(N_DIAG):
+        diag[k] = 0.0
+    friction = sc[SC_FRICTION]
+    v0 = sc[SC_V0]
+    v_smooth = sc[SC_VSMOOTH]
+
+    n_surfaces = surfaces.shape[0]
+    for e in range(elements.shape[0]):
+        s = int(elements[e, EL_SEG])
+        lx = elements[e, EL_LX]
+        ly = elements[e, EL_LY]
+        rx = cos_phi[s] * lx - sin_phi[s] * ly
+        ry = sin_phi[s] * lx + cos_phi[s] * ly
+        px = origin[s, 0] + rx
+        py = origin[s, 1] + ry
+        vx = origin_vel[s, 0] - omega[s] * ry
+        vy = origin_vel[s, 1] + omega[s] * rx
+        mask = int(elements[e, EL_SURFACES])
+        group = int(elements[e, EL_GROUP])
+        for k in range(n_surfaces):
+            if not (mask >> k) & 1:
+                continue
+            fx, fy, fn, c_n, c_t = surface_contact(px, py, vx, vy, elements, e, surfaces, k,
+                                                   friction, v0, v_smooth)
+            if fn == 0.0:
+                continue
+            seg_force[s, 0] += fx
+            seg_force[s, 1] += fy
+            seg_force[s, 2] += rx * fy - ry * fx
+            if s == SEG_FOOT_R:
+                if k == TOEPAN:
+                    diag[D_PEDAL_X] += fx
+                    diag[D_PEDAL_Y] += fy
+                if group == GROUP_RIGHT_REARFOOT:
+                    diag[D_REAR_X] += fx
+                    diag[D_REAR_Y] += fy
+            if k == SEAT_PAN or s == SEG_HAT:
+                diag[D_SEAT_X] += fx
+                diag[D_SEAT_Y] += fy
+            if want_jac:
+                _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t)
+
+    foot_force_x = seg_force[SEG_FOOT_R, 0]
+    foot_force_y = seg_force[SEG_FOOT_R, 1]
+    contact_x = 0.0
+    contact_y = 0.0
+    for s in range(N_SEGMENTS):
+        contact_x += seg_force[s, 0]
+        contact_y += seg_force[s, 1]
+
+    c0 = cos_phi[SEG_HAT]
+    s0 = sin_phi[SEG_HAT]
+    for b in range(2):
+        off = SC_LAP_AX if b == 0 else SC_SH_AX
+        lx = sc[off + 2]
+        ly = sc[off + 3]
+        rx = c0 * lx - s0 * ly
+        ry = s0 * lx + c0 * ly
+        strain = sc[off + 4]
+        rest = belt_rest[b]
+        stiffness = sc[SC_BELT_FREF] / (strain * rest) if rest > 0.0 else 0.0
+        fx, fy, tension = belt_force(origin[SEG_HAT, 0] + rx, origin[SEG_HAT, 1] + ry,
+                                     sc[off], sc[off + 1], rest, stiffness)
+        seg_force[SEG_HAT, 0] += fx
+        seg_force[SEG_HAT, 1] += fy
+        seg_force[SEG_HAT, 2] += rx * fy - ry * fx
+        diag[D_LAP + b] = tension
+        contact_x += fx
+        contact_y += fy
+    diag[D_EXT_X] = contact_x
+    diag[D_EXT_Y] = contact_y
+
+    for k in range(N_COORDS):
+        Q[k] = 0.0
+    for s in range(N_SEGMENTS):
+        for k in range(N_COORDS):
+            Q[k] += (j_origin[s, 0, k] * seg_force[s, 0] + j_origin[s, 1, k] * seg_force[s, 1]
+                     + j_phi[s, k] * seg_force[s, 2])
+
+    for side in range(2):
+        c = 3 + 3 * side
+        t_hip, t_knee, t_ankle = passive_moments(q[c], q[c + 1], q[c + 2], qd[c], qd[c + 1],
+                                                 qd[c + 2], passive)
+        Q[c] += t_hip
+        Q[c + 1] += t_knee
+        Q[c + 2] += t_ankle
+
+    act_dynamics = mconst[CONST_ACT_DYNAMICS] != 0.0
+    u_min = mconst[CONST_U_MIN]
+    f_at = 0.0
+    for i in range(N_MUSCLES):
+        ui = min(max(u[i], u_min), 1.0)
+        if act_dynamics:
+            a = max(y[IACT + i], u_min)
+            rate, drate = activation_rate(ui, a, mconst)
+            ydot[IACT + i] = rate
+        else:
+            a = ui
+            ydot[IACT + i] = 0.0
+            drate = 0.0
+        length_mt = musculotendon_length(i, q[3], q[4], q[5], muscles, mconst)
+        force, ce_rate, dce, k_see, dce_dmt = muscle_state(i, length_mt, y[ILCE + i], a,
+                                                           muscles, mconst)
+        ydot[ILCE + i] = ce_rate
+        Q[3] += muscles[i, MUS_D_HIP] * force
+        Q[4] += muscles[i, MUS_D_KNEE] * force
+        Q[5] += muscles[i, MUS_D_ANKLE] * force
+        diag[D_MUSCLE + i] = force
+        diag[D_ACTIVATION + i] = a
+        if muscles[i, MUS_D_ANKLE] != 0.0:
+            f_at += force
+        if want_jac:
+            diag_jac[JAC_DCE + i] = dce
+            diag_jac[JAC_DACT + i] = drate
+            diag_jac[JAC_KSEE + i] = k_see
+            diag_jac[JAC_DCE_DMT + i] = dce_dmt
+
+    mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias_origin, sc[SC_GRAVITY],
+                         vehicle_accel, M, Q, jc)
+    qdd = ydot[IQD:IQD + N_COORDS]
+    if not cholesky_solve(M, Q, chol, qdd):
+        return False
+    for k in range(N_COORDS):
+        ydot[IQ + k] = qd[k]
+
+    if want_jac:
+        _assemble_damping(seg_damping, j_origin, j_phi, passive[0], sj, damping)
+
+    _crash_outputs(segments, phi, omega, origin, j_origin, j_phi, bias_origin, jc, qdd,
+                   foot_force_x, foot_force_y, f_at, vehicle_accel, sc, diag)
+    diag[D_HD] = toepan_heel_distance(*_heel_point(phi, origin, sc), surfaces)
+    hat = segments[SEG_HAT]
+    diag[D_HAT_HEIGHT] = (origin[SEG_HAT, 1] + sin_phi[SEG_HAT] * hat[SEG_CX]
+                          + cos_phi[SEG_HAT] * hat[SEG_CY] - sc[SC_BIGHT_Y])
+    diag[D_ACCEL] = vehicle_accel
+
+    for k in range(N_STATE):
+        if not np.isfinite(ydot[k]):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _heel_point(phi, origin, sc):
+    c = np.cos(phi[SEG_FOOT_R])
+    s = np.sin(phi[SEG_FOOT_R])
+    hx = sc[SC_HEEL_X]
+    hy = sc[SC_PLANTAR_Y]
+    return origin[SEG_FOOT_R, 0] + c * hx - s * hy, origin[SEG_FOOT_R, 1] + s * hx + c * hy
+
+
+@njit(cache=True, nogil=True)
+def _crash_outputs(segments, phi, omega, origin, j_origin, j_phi, bias_origin, jc, qdd,
+                   foot_force_x, foot_force_y, f_at, vehicle_accel, sc, diag):
+    """F_RF, F_AT, F_CF, F_AJ and the pedal force (SPEC section 7) into diag."""
+    kx = origin[SEG_FOOT_R - 1, 0] - origin[SEG_FOOT_R, 0]
+    ky = origin[SEG_FOOT_R - 1, 1] - origin[SEG_FOOT_R, 1]
+    norm = np.sqrt(kx * kx + ky * ky)
+    ux = kx / norm
+    uy = ky / norm
+    diag[D_SHANK_UX] = ux
+    diag[D_SHANK_UY] = uy
+    diag[D_F_AT] = f_at
+    # Newton's equation of the foot gives the force the shank exerts on it.
+    _, _, bx, by = com_jacobian(SEG_FOOT_R, segments, phi, omega, j_origin, j_phi, bias_origin, jc)
+    ax = bx
+    ay = by
+    for k in range(N_COORDS):
+        ax += jc[0, k] * qdd[k]
+        ay += jc[1, k] * qdd[k]
+    m = segments[SEG_FOOT_R, SEG_MASS]
+    joint_x = m * ax - foot_force_x + m * vehicle_accel
+    joint_y = m * ay - foot_force_y + m * sc[SC_GRAVITY]
+    diag[D_JOINT_X] = joint_x
+    diag[D_JOINT_Y] = joint_y
+    diag[D_BF] = np.sqrt(diag[D_PEDAL_X] ** 2 + diag[D_PEDAL_Y] ** 2)
+    rx = diag[D_REAR_X]
+    ry = diag[D_REAR_Y]
+    diag[D_F_RF] = np.sqrt(rx * rx + ry * ry)
+    diag[D_F_CF] = np.sqrt((rx + f_at * ux) ** 2 + (ry + f_at * uy) ** 2)
+    # The tendon's pull on the calcaneus is carried by bone-on-bone contact in reality, but only
+    # as a moment in the multibody model: add it as compression.
+    diag[D_F_AJ] = np.sqrt((joint_x - f_at * ux) ** 2 + (joint_y - f_at * uy) ** 2)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t):
+    """Add G^T K G of one element to the segment's 3x3 damping block, where K = c_n n n^T +
+    c_t t t^T (sign: the force is -K v) and G maps (v_origin, omega) to the point velocity."""
+    nx = surfaces[k, SURF_NX]
+    ny = surfaces[k, SURF_NY]
+    tx = surfaces[k, SURF_TX]
+    ty = surfaces[k, SURF_TY]
+    k00 = c_n * nx * nx + c_t * tx * tx
+    k01 = c_n * nx * ny + c_t * tx * ty
+    k11 = c_n * ny * ny + c_t * ty * ty
+    g0 = -ry
+    g1 = rx
+    seg_damping[s, 0, 0] += k00
+    seg_damping[s, 0, 1] += k01
+    seg_damping[s, 1, 1] += k11
+    seg_damping[s, 0, 2] += k00 * g0 + k01 * g1
+    seg_damping[s, 1, 2] += k01 * g0 + k11 * g1
+    seg_damping[s, 2, 2] += g0 * (k00 * g0 + k01 * g1) + g1 * (k01 * g0 + k11 * g1)
+
+
+@njit(cache=True, nogil=True)
+def _assemble_damping(seg_damping, j_origin, j_phi, joint_damping, sj, damping):
+    """damping = -(sum_s S_s^T C_s S_s) - joint damping, with S_s = [J_origin; J_phi] (3, 9)."""
+    for a in range(N_COORDS):
+        for b in range(N_COORDS):
+            damping[a, b] = 0.0
+    for s in range(N_SEGMENTS):
+        d = seg_damping[s]
+        if d[0, 0] == 0.0 and d[1, 1] == 0.0 and d[2, 2] == 0.0:
+            continue
+        d[1, 0] = d[0, 1]
+        d[2, 0] = d[0, 2]
+        d[2, 1] = d[1, 2]
+        for k in range(N_COORDS):
+            sj[0, k] = j_origin[s, 0, k]
+            sj[1, k] = j_origin[s, 1, k]
+            sj[2, k] = j_phi[s, k]
+        for a in range(N_COORDS):
+            ca0 = d[0, 0] * sj[0, a] + d[0, 1] * sj[1, a] + d[0, 2] * sj[2, a]
+            ca1 = d[1, 0] * sj[0, a] + d[1, 1] * sj[1, a] + d[1, 2] * sj[2, a]
+            ca2 = d[2, 0] * sj[0, a] + d[2, 1] * sj[1, a] + d[2, 2] * sj[2, a]
+            if ca0 == 0.0 and ca1 == 0.0 and ca2 == 0.0:
+                continue
+            for b in range(N_COORDS):
+                damping[a, b] -= ca0 * sj[0, b] + ca1 * sj[1, b] + ca2 * sj[2, b]
+    for k in range(3, N_COORDS):
+        damping[k, k] -= joint_damping
+
+
+def evaluate(y: np.ndarray, u: np.ndarray, params: ModelParams | None = None,
+             vehicle_accel: float = 0.0, belt_rest: tuple[float, float] = (0.0, 0.0),
+             model: CompiledModel | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(y_dot, diagnostics, ok) at one state: a convenience wrapper for tests and inspection."""
+    model = model or compile_model(params or ModelParams())
+    ydot = np.zeros(N_STATE)
+    diag = np.zeros(N_DIAG)
+    ok = state_derivative(np.ascontiguousarray(y, dtype=np.float64),
+                          np.ascontiguousarray(u, dtype=np.float64), float(vehicle_accel),
+                          np.asarray(belt_rest, dtype=np.float64), tuple(model), make_workspace(),
+                          ydot, diag, False, np.empty((N_COORDS, N_COORDS)),
+                          np.empty((N_COORDS, N_COORDS)), np.empty(N_JAC))
+    return ydot, diag, ok

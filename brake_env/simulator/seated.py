@@ -1,0 +1,144 @@
+"""The relaxed seated phase (SPEC section 7, 0-2 s): identical for every trial of a parameter set,
+so it is computed once and cached in memory and on disk, keyed by :attr:`ModelParams.hash`.
+
+The phase starts from :func:`initial_posture`, a geometric fit of the body into the cabin (back on
+the seat back, thighs on the seat pan, heels on the floorpan, toes on the toepan, each with a small
+penetration), and settles under gravity with every muscle at the stimulation floor.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from brake_env.model.body import N_COORDS, kinematics, point_world
+from brake_env.model.cabin import FLOORPAN, SEAT_BACK, SEAT_PAN, TOEPAN
+from brake_env.model.contacts import SEG_FOOT_L, SEG_FOOT_R, SEG_HAT, SEG_THIGH_L, SEG_THIGH_R
+from brake_env.model.muscles import isometric_ce_length, musculotendon_length
+from brake_env.params import ModelParams
+from brake_env.simulator.derivative import (
+    IACT,
+    ILCE,
+    N_MUSCLES,
+    N_STATE,
+    CompiledModel,
+    compile_model,
+)
+
+INITIAL_PENETRATION = 0.003
+"""Penetration (m) of the contact landmarks in the fitted starting posture."""
+
+CACHE_ENV = "BRAKE_ENV_CACHE"
+"""Environment variable naming the on-disk cache folder (default ``~/.cache/brake_env``); set it
+to an empty string to disable the disk cache."""
+
+_memory: dict[str, np.ndarray] = {}
+_lock = threading.Lock()
+
+
+def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> np.ndarray:
+    """Generalized coordinates q (9,) of the fitted starting posture.
+
+    Nine landmark conditions fix the nine coordinates: L5 and T4 on the seat back, the hip-end
+    and knee-end thigh elements of both thighs on the seat pan, heel points on the floorpan and
+    toe points on the toepan, each penetrating by :data:`INITIAL_PENETRATION`.  Solved by least
+    squares from ``protocol.initial_posture_deg``/``initial_hip``.
+    """
+    model = model or compile_model(params)
+    c, b = params.contacts, params.body
+    surfaces = model.surfaces
+    buffers = (np.empty(7), np.empty(7), np.empty((7, 2)), np.empty((7, 2)),
+               np.empty((7, 2, N_COORDS)), np.empty((7, N_COORDS)), np.empty((7, 2)))
+    landmarks = [(SEG_HAT, x, y, SEAT_BACK) for x, y in c.back_points]
+    for seg in (SEG_THIGH_R, SEG_THIGH_L):
+        landmarks += [(seg, -c.thigh_offset, 0.0, SEAT_PAN),
+                      (seg, -c.thigh_offset, -c.thigh_extent * b.thigh.length, SEAT_PAN)]
+    for seg in (SEG_FOOT_R, SEG_FOOT_L):
+        landmarks += [(seg, b.heel_x, b.plantar_y, FLOORPAN), (seg, b.toe_x, b.plantar_y, TOEPAN)]
+
+    def residual(q: np.ndarray) -> np.ndarray:
+        kinematics(q, np.zeros(N_COORDS), model.segments, *buffers)
+        out = np.empty(len(landmarks))
+        for k, (seg, lx, ly, surf) in enumerate(landmarks):
+            x, y, _, _ = point_world(seg, lx, ly, buffers[0], buffers[2])
+            sx, sy, _, _, _, nx, ny = surfaces[surf]
+            out[k] = -((x - sx) * nx + (y - sy) * ny) - INITIAL_PENETRATION
+        return out
+
+    guess = np.deg2rad(np.asarray(params.protocol.initial_posture_deg, dtype=np.float64))
+    guess[:2] = params.protocol.initial_hip
+    solution = least_squares(residual, guess, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    worst = float(np.max(np.abs(solution.fun)))
+    if not solution.success or worst > 1e-6:
+        raise ValueError("cannot fit the body into the cabin geometry: the seat, floorpan and "
+                         f"toepan landmarks leave residuals up to {worst:.3g} m; check "
+                         "params.cabin and params.protocol.initial_posture_deg")
+    return solution.x
+
+
+def initial_state(params: ModelParams, model: CompiledModel | None = None) -> np.ndarray:
+    """State y (30,) at t = 0: fitted posture at rest, activations at the floor, CE lengths at
+    isometric equilibrium (SPEC section 2)."""
+    model = model or compile_model(params)
+    q = initial_posture(params, model)
+    y = np.zeros(N_STATE)
+    y[:N_COORDS] = q
+    u_min = params.muscles.min_stimulation
+    for i in range(N_MUSCLES):
+        length = musculotendon_length(i, q[3], q[4], q[5], model.muscles, model.muscle_const)
+        y[ILCE + i] = isometric_ce_length(i, length, u_min, model.muscles, model.muscle_const)
+        y[IACT + i] = u_min
+    return y
+
+
+def _cache_file(params: ModelParams) -> Path | None:
+    folder = os.environ.get(CACHE_ENV)
+    if folder == "":
+        return None
+    root = Path(folder) if folder else Path.home() / ".cache" / "brake_env"
+    return root / f"seated-{params.hash}.npy"
+
+
+def seated_state(params: ModelParams | None = None) -> np.ndarray:
+    """State (30,) at the end of the relaxed seated phase (t = protocol.seated_duration).
+
+    Computed once per parameter hash; later calls return a copy from memory or from the disk
+    cache.  Raises RuntimeError if the relaxed phase itself cannot be integrated.
+    """
+    from brake_env.simulator.trial import integrate_phase
+
+    params = params or ModelParams()
+    key = params.hash
+    with _lock:
+        if key in _memory:
+            return _memory[key].copy()
+        path = _cache_file(params)
+        if path is not None and path.exists():
+            try:
+                cached = np.load(path)
+                if cached.shape == (N_STATE,) and np.all(np.isfinite(cached)):
+                    _memory[key] = cached
+                    return cached.copy()
+            except (OSError, ValueError):
+                pass
+        model = compile_model(params)
+        y = initial_state(params, model)
+        u = np.full(N_MUSCLES, params.muscles.min_stimulation)
+        status = integrate_phase(y, 0.0, params.protocol.seated_duration, model, params, u, u)
+        if status != 0:
+            raise RuntimeError(f"the relaxed seated phase failed (status {status}) for "
+                               f"parameters {key}")
+        _memory[key] = y.copy()
+        if path is not None:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+                np.save(tmp, y)
+                os.replace(tmp, path)
+            except OSError:
+                pass
+        return y
