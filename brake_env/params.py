@@ -166,8 +166,9 @@ class PassiveParams:
     """Viscous joint damping (N m s/rad), every joint of both legs."""
     range_of_motion_deg: tuple[tuple[float, float], ...] = ((-30.0, 160.0), (-160.0, 5.0),
                                                             (-60.0, 60.0))
-    stop_stiffness: float = 1000.0
-    """Quadratic range-of-motion stop (N m/rad^2) outside ``range_of_motion_deg``."""
+    stop_stiffness: float = 30000.0
+    """Quadratic range-of-motion stop (N m/rad^2) outside ``range_of_motion_deg``: about 1 kN m
+    at 10 deg beyond a limit, enough to hold the crash loads of the leg (a few hundred N m)."""
 
 
 @dataclass(frozen=True)
