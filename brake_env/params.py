@@ -162,6 +162,9 @@ class PassiveParams:
     which keeps the moments finite and physical at any angle.
     """
 
+    elastic: bool = True
+    """Apply the Riener & Edrich elastic moments and the stops (False: damping only, e.g. for
+    energy checks)."""
     joint_damping: float = 0.5
     """Viscous joint damping (N m s/rad), every joint of both legs."""
     range_of_motion_deg: tuple[tuple[float, float], ...] = ((-30.0, 160.0), (-160.0, 5.0),

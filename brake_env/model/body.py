@@ -28,8 +28,8 @@ J_phi`` and ``h = sum m J_c^T (J_c_dot q_dot)``.  External point forces enter th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import kernel
 from brake_env.params import ModelParams
 
 N_SEGMENTS = 7
@@ -65,7 +65,7 @@ def segment_table(params: ModelParams) -> np.ndarray:
     return table
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def kinematics(q, qd, segments, phi, omega, origin, origin_vel, j_origin, j_phi, bias_origin):
     """Absolute angles, origins, their velocities and Jacobians of every segment.
 
@@ -112,7 +112,7 @@ def kinematics(q, qd, segments, phi, omega, origin, origin_vel, j_origin, j_phi,
         j_phi[s, coord] += 1.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def point_world(s, lx, ly, phi, origin):
     """World position of the point with local coordinates (lx, ly) on segment s, and its offset
     (rx, ry) from the segment origin."""
@@ -123,13 +123,13 @@ def point_world(s, lx, ly, phi, origin):
     return origin[s, 0] + rx, origin[s, 1] + ry, rx, ry
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def point_velocity(s, rx, ry, omega, origin_vel):
     """Velocity of the point at world offset (rx, ry) from the origin of segment s."""
     return origin_vel[s, 0] - omega[s] * ry, origin_vel[s, 1] + omega[s] * rx
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def add_point_force(s, rx, ry, fx, fy, seg_force):
     """Accumulate a force (fx, fy) acting at world offset (rx, ry) from the origin of segment s.
 
@@ -141,7 +141,7 @@ def add_point_force(s, rx, ry, fx, fy, seg_force):
     seg_force[s, 2] += rx * fy - ry * fx
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def generalized_force(seg_force, j_origin, j_phi, Q):
     """Add the generalized forces of the per-segment loads to Q (Jacobian transpose)."""
     for s in range(N_SEGMENTS):
@@ -150,7 +150,7 @@ def generalized_force(seg_force, j_origin, j_phi, Q):
                      + j_phi[s, k] * seg_force[s, 2])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias_origin, gravity,
                          vehicle_accel, M, Q, jc):
     """Mass matrix M (9, 9) and, added into Q, the generalized forces of gravity, of the vehicle's
@@ -177,7 +177,7 @@ def mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias_origin, gra
             M[b, a] = M[a, b]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def com_jacobian(s, segments, phi, omega, j_origin, j_phi, bias_origin, jc):
     """Fill jc (2, 9) with the COM Jacobian of segment s; return the COM offset from the segment
     origin (rx, ry) and the COM bias acceleration (bx, by) (m/s^2, at q_ddot = 0)."""
@@ -192,7 +192,7 @@ def com_jacobian(s, segments, phi, omega, j_origin, j_phi, bias_origin, jc):
     return rx, ry, bias_origin[s, 0] - w2 * rx, bias_origin[s, 1] - w2 * ry
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def cholesky_solve(A, b, L, x):
     """Solve A x = b for a symmetric positive definite A (n <= 9) by Cholesky; L is scratch.
 
@@ -222,7 +222,7 @@ def cholesky_solve(A, b, L, x):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def mechanical_energy(q, qd, segments, gravity):
     """Kinetic + gravitational potential energy (J) of the free body (no springs)."""
     phi = np.empty(N_SEGMENTS)

@@ -11,8 +11,8 @@ F_t = -mu F_n v_t / sqrt(v_t^2 + v0^2).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import inline_kernel, kernel
 from brake_env.model.cabin import (
     FLOORPAN,
     SEAT_BACK,
@@ -91,7 +91,7 @@ def element_table(params: ModelParams) -> np.ndarray:
     return np.array(rows, dtype=np.float64)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@inline_kernel
 def smooth_power(rate, exponent, v_smooth):
     """sgn(rate) |rate|^exponent, replaced below |rate| < v_smooth by the odd cubic that matches
     its value and slope at v_smooth (keeps the law Lipschitz); returns (value, derivative)."""
@@ -109,7 +109,7 @@ def smooth_power(rate, exponent, v_smooth):
     return (value if rate >= 0.0 else -value), slope
 
 
-@njit(cache=True, nogil=True, inline="always")
+@inline_kernel
 def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
     """Normal force (N, >= 0) of one element and dF/dp_dot (N s/m) at penetration p > 0 (m).
 
@@ -128,7 +128,7 @@ def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
     return force, slope
 
 
-@njit(cache=True, nogil=True, inline="always")
+@inline_kernel
 def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_smooth):
     """Force (fx, fy) of surface k on element e, a point at (px, py) moving at (vx, vy), with the
     normal force and the damping coefficients (c_n, c_t) >= 0 of the linearised law
@@ -160,7 +160,7 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def toepan_heel_distance(hx, hy, surfaces):
     """Horizontal distance (m) from the point (hx, hy) to the toepan line, positive when the point
     is behind (rearward of) the toepan."""
@@ -168,13 +168,13 @@ def toepan_heel_distance(hx, hy, surfaces):
     return surf_x_at_height(t, hy) - hx
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def surf_x_at_height(surf, y):
     """x (m) of the surface's line at height y (the line must not be horizontal)."""
     return surf[SURF_AX] + (y - surf[SURF_AY]) * surf[SURF_TX] / surf[SURF_TY]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def belt_force(px, py, anchor_x, anchor_y, rest_length, stiffness):
     """Tension-only linear belt from the anchor to a body point; returns (fx, fy, tension) of the
     force on the body point (N).  A non-positive rest length means the belt is not locked."""

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import kernel
 from brake_env.params import ModelParams
 
 MUS_FMAX = 0
@@ -68,7 +68,7 @@ def muscle_table(params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
     return table, const
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def musculotendon_length(i, hip, knee, ankle, muscles, const):
     """Musculotendon length (m) with constant moment arms, L = L0 - sum_j d_j phi_j."""
     ankle_ref = ankle + const[CONST_ANKLE_OFFSET] if muscles[i, MUS_D_ANKLE] != 0.0 else ankle
@@ -76,7 +76,7 @@ def musculotendon_length(i, hip, knee, ankle, muscles, const):
             - muscles[i, MUS_D_ANKLE] * ankle_ref)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def force_length(norm_length, width, guard):
     """CE force-length factor F1 and its derivative dF1/d(norm_length).
 
@@ -100,7 +100,7 @@ def force_length(norm_length, width, guard):
     return f1 * s, df1 * s + f1 * ds
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def force_velocity(v, const):
     """CE force-velocity factor F2(v) and dF2/dv, v in optimal lengths per second."""
     vmax = const[CONST_VMAX]
@@ -114,7 +114,7 @@ def force_velocity(v, const):
     return (gmax * v + c3) / den, c3 * (gmax - 1.0) / (den * den)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def see_force(see_length, slack, k_see):
     """SEE force (N) and stiffness dF/dL (N/m): k (L - L_slack)^2 when taut, else 0."""
     stretch = see_length - slack
@@ -123,7 +123,7 @@ def see_force(see_length, slack, k_see):
     return k_see * stretch * stretch, 2.0 * k_see * stretch
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def ce_velocity(g, f, const):
     """Root v of g F2(v) + beta v = f (SPEC section 2 closed form, cancellation-free).
 
@@ -145,7 +145,7 @@ def ce_velocity(g, f, const):
     return (c + np.sqrt(d)) / (2.0 * beta)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def muscle_state(i, length_mt, length_ce, activation, muscles, const):
     """SEE force (N), CE rate dL_CE/dt (m/s), d(dL_CE/dt)/dL_CE (1/s), SEE stiffness dF/dL_SEE
     (N/m) and d(dL_CE/dt)/dL_mt (1/s) of muscle i.
@@ -168,7 +168,7 @@ def muscle_state(i, length_mt, length_ce, activation, muscles, const):
     return force, v * lopt, dv_dl * lopt, stiffness, stiffness / fmax / denom * lopt
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def isometric_ce_length(i, length_mt, activation, muscles, const):
     """CE length (m) at isometric equilibrium (v = 0): a F1(L_CE/L_opt) = F_SEE(L_mt - L_CE)/Fmax,
     on the taut-SEE side.  Bisection on the monotone residual; returns L_mt - L_slack when the
@@ -193,7 +193,7 @@ def isometric_ce_length(i, length_mt, activation, muscles, const):
     return 0.5 * (lo + hi)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def activation_rate(u, a, const):
     """da/dt (1/s) of the activation dynamics and its derivative with respect to a."""
     rate = u / const[CONST_T_ACT] + (1.0 - u) / const[CONST_T_DEACT]

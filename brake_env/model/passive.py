@@ -9,8 +9,8 @@ flexion +, knee flexion +, ankle plantarflexion +) and the moments (N m) have th
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import kernel
 from brake_env.params import ModelParams
 
 RAD2DEG = 180.0 / np.pi
@@ -23,7 +23,8 @@ PAS_KNEE_LO = 4
 PAS_KNEE_HI = 5
 PAS_ANKLE_LO = 6
 PAS_ANKLE_HI = 7
-PAS_COUNT = 8
+PAS_ELASTIC = 8
+PAS_COUNT = 9
 
 
 def passive_table(params: ModelParams) -> np.ndarray:
@@ -32,11 +33,12 @@ def passive_table(params: ModelParams) -> np.ndarray:
     out = np.zeros(PAS_COUNT)
     out[PAS_DAMPING] = p.joint_damping
     out[PAS_STOP] = p.stop_stiffness
-    out[PAS_HIP_LO:PAS_COUNT] = np.deg2rad(np.asarray(p.range_of_motion_deg).ravel())
+    out[PAS_HIP_LO:PAS_ANKLE_HI + 1] = np.deg2rad(np.asarray(p.range_of_motion_deg).ravel())
+    out[PAS_ELASTIC] = 1.0 if p.elastic else 0.0
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def riener_edrich(hip_flexion, knee_flexion, ankle_plantarflexion):
     """(M_H, M_K, M_A) in N m of Riener & Edrich (1999); angles in deg, their convention."""
     ph = hip_flexion
@@ -52,7 +54,7 @@ def riener_edrich(hip_flexion, knee_flexion, ankle_plantarflexion):
     return m_hip, m_knee, m_ankle
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _stop(angle, lo, hi, stiffness):
     """Clamped angle and the quadratic stop moment (model convention, N m) beyond [lo, hi]."""
     if angle > hi:
@@ -62,19 +64,21 @@ def _stop(angle, lo, hi, stiffness):
     return angle, 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def passive_moments(hip, knee, ankle, hip_rate, knee_rate, ankle_rate, table):
     """Passive moments (N m, model counter-clockwise convention) at hip, knee and ankle of one
     leg from model angles (rad) and angular rates (rad/s): elastic + stops + damping.
 
     Beyond the range of motion the exponentials are held at their value at the limit and a
     quadratic stop takes over, so the moments stay finite and restoring at any angle."""
+    damping = table[PAS_DAMPING]
+    if table[PAS_ELASTIC] == 0.0:
+        return -damping * hip_rate, -damping * knee_rate, -damping * ankle_rate
     stiff = table[PAS_STOP]
     hip_c, stop_hip = _stop(hip, table[PAS_HIP_LO], table[PAS_HIP_HI], stiff)
     knee_c, stop_knee = _stop(knee, table[PAS_KNEE_LO], table[PAS_KNEE_HI], stiff)
     ankle_c, stop_ankle = _stop(ankle, table[PAS_ANKLE_LO], table[PAS_ANKLE_HI], stiff)
     m_hip, m_knee, m_ankle = riener_edrich(hip_c * RAD2DEG, -knee_c * RAD2DEG, -ankle_c * RAD2DEG)
-    damping = table[PAS_DAMPING]
     return (m_hip + stop_hip - damping * hip_rate,
             -m_knee + stop_knee - damping * knee_rate,
             -m_ankle + stop_ankle - damping * ankle_rate)

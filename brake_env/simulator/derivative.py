@@ -18,8 +18,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import inline_kernel, kernel
 from brake_env.model.body import (
     N_COORDS,
     N_SEGMENTS,
@@ -195,7 +195,7 @@ class Workspace(NamedTuple):
     sj: np.ndarray
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def make_workspace():
     """Scratch arrays of one derivative evaluation (one per thread)."""
     return (np.empty(N_SEGMENTS), np.empty(N_SEGMENTS), np.empty((N_SEGMENTS, 2)),
@@ -206,7 +206,7 @@ def make_workspace():
             np.empty(N_SEGMENTS), np.empty((3, N_COORDS)))
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want_jac, M, damping,
                      diag_jac):
     """Evaluate y_dot (30,) and diagnostics (N_DIAG,) at state y.
@@ -380,7 +380,7 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _heel_point(phi, origin, sc):
     c = np.cos(phi[SEG_FOOT_R])
     s = np.sin(phi[SEG_FOOT_R])
@@ -389,7 +389,7 @@ def _heel_point(phi, origin, sc):
     return origin[SEG_FOOT_R, 0] + c * hx - s * hy, origin[SEG_FOOT_R, 1] + s * hx + c * hy
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _crash_outputs(segments, phi, omega, origin, j_origin, j_phi, bias_origin, jc, qdd,
                    foot_force_x, foot_force_y, f_at, vehicle_accel, sc, diag):
     """F_RF, F_AT, F_CF, F_AJ and the pedal force (SPEC section 7) into diag."""
@@ -423,7 +423,7 @@ def _crash_outputs(segments, phi, omega, origin, j_origin, j_phi, bias_origin, j
     diag[D_F_AJ] = np.sqrt((joint_x - f_at * ux) ** 2 + (joint_y - f_at * uy) ** 2)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@inline_kernel
 def _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t):
     """Add G^T K G of one element to the segment's 3x3 damping block, where K = c_n n n^T +
     c_t t t^T (sign: the force is -K v) and G maps (v_origin, omega) to the point velocity."""
@@ -444,7 +444,7 @@ def _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t):
     seg_damping[s, 2, 2] += g0 * (k00 * g0 + k01 * g1) + g1 * (k01 * g0 + k11 * g1)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _assemble_damping(seg_damping, j_origin, j_phi, joint_damping, sj, damping):
     """damping = -(sum_s S_s^T C_s S_s) - joint damping, with S_s = [J_origin; J_phi] (3, 9)."""
     for a in range(N_COORDS):

@@ -23,8 +23,8 @@ acceleration is a uniformly sampled pulse starting at ``pulse_start`` (zero outs
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from brake_env._jit import kernel
 from brake_env.model.body import N_COORDS
 from brake_env.model.muscles import CONST_ACT_DYNAMICS, MUS_D_ANKLE, MUS_D_HIP, MUS_D_KNEE
 from brake_env.simulator.derivative import (
@@ -75,7 +75,7 @@ ST_RECORDED = 6
 N_STATS = 7
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def stimulation_at(t, u_from, u_to, ramp_start, ramp_end, out):
     """Ramp schedule of the stimulation at time t into out (6,)."""
     if t >= ramp_end:
@@ -88,7 +88,7 @@ def stimulation_at(t, u_from, u_to, ramp_start, ramp_end, out):
         out[i] = u_from[i] + w * (u_to[i] - u_from[i])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def vehicle_acceleration_at(t, pulse_start, pulse_dt, pulse):
     """Linear interpolation of the uniformly sampled pulse (m/s^2); zero outside it."""
     x = (t - pulse_start) / pulse_dt
@@ -100,12 +100,12 @@ def vehicle_acceleration_at(t, pulse_start, pulse_dt, pulse):
     return pulse[i] + w * (pulse[i + 1] - pulse[i])
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _muscle_arms(muscles, i):
     return muscles[i, MUS_D_HIP], muscles[i, MUS_D_KNEE], muscles[i, MUS_D_ANKLE]
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _factor(M, damping, jac, muscles, h, chol):
     """Cholesky factor of the velocity block of (I - gamma h J) into chol.
 
@@ -140,7 +140,7 @@ def _factor(M, damping, jac, muscles, h, chol):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
     """k = (I - gamma h J)^-1 r for the structured J (see :func:`_factor`)."""
     gh = GAMMA * h
@@ -182,7 +182,7 @@ def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
             k[IACT + m] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _observe(t, y, diag, t_ref, track_peaks, peaks, peak_times):
     if not track_peaks:
         return
@@ -197,7 +197,7 @@ def _observe(t, y, diag, t_ref, track_peaks, peaks, peak_times):
         peak_times[PK_DORSIFLEXION] = t - t_ref
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse_start,
               pulse_dt, pulse, belt_rest, atol, rtol, max_step, min_step, max_steps,
               track_peaks, peak_ref_time, peaks, peak_times, rec_t, rec_y, rec_diag,
