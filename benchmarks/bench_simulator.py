@@ -1,0 +1,129 @@
+"""Simulator benchmarks (SPEC section 9; issue "foundation" performance targets).
+
+Reports: one state-derivative evaluation (us), one full trial from the cached seated state
+(braking + crash, ms, median over repeats, one core), 1000 trials through ``simulate_trials`` on
+all cores (s), and the same trial integrated by scipy's Radau on the same derivative (ratio).
+
+Run: ``python benchmarks/bench_simulator.py [--trials 1000] [--repeats 15] [--json OUT]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+import brake_env
+from brake_env.params import ModelParams
+from brake_env.simulator.derivative import (
+    N_COORDS,
+    N_DIAG,
+    N_JAC,
+    N_STATE,
+    make_workspace,
+    state_derivative,
+)
+from brake_env.simulator.trial import _setup, belt_rest_lengths, simulate_trial, simulate_trials
+
+STIMULATION = np.array([0.2, 0.1, 0.1, 0.6, 0.3, 0.3])
+
+
+@njit(cache=True)
+def _derivative_loop(n, y, u, belts, model, ws, ydot, diag, M, damping, jac):
+    for _ in range(n):
+        state_derivative(y, u, 0.0, belts, model, ws, ydot, diag, True, M, damping, jac)
+
+
+def bench_derivative(n: int = 200_000) -> float:
+    setup = _setup(None, None)
+    args = (setup.seated.copy(), STIMULATION, np.zeros(2), setup.model_tuple, make_workspace(),
+            np.zeros(N_STATE), np.zeros(N_DIAG), np.zeros((N_COORDS, N_COORDS)),
+            np.zeros((N_COORDS, N_COORDS)), np.zeros(N_JAC))
+    _derivative_loop(10, *args)
+    t0 = time.perf_counter()
+    _derivative_loop(n, *args)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def bench_trial(repeats: int) -> list[float]:
+    simulate_trial(STIMULATION)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        simulate_trial(STIMULATION)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
+def bench_batch(n: int) -> float:
+    stim = np.random.default_rng(0).uniform(0, 1, (n, 6))
+    simulate_trials(stim[:4])
+    t0 = time.perf_counter()
+    simulate_trials(stim)
+    return time.perf_counter() - t0
+
+
+def bench_radau() -> float:
+    """Wall time (s) of the same braking + crash with scipy's Radau (rtol 1e-3, as ours)."""
+    params = ModelParams()
+    setup = _setup(params, None)
+    model = setup.model
+    u_min = params.muscles.min_stimulation
+
+    def braking(t, y):
+        w = min(max((t - setup.t_seated) / (setup.t_ramp_end - setup.t_seated), 0.0), 1.0)
+        return brake_env.simulator.derivative.evaluate(
+            y, u_min + w * (STIMULATION - u_min), params, model=model)[0]
+
+    t0 = time.perf_counter()
+    sol = solve_ivp(braking, (setup.t_seated, setup.t_impact), setup.seated.copy(),
+                    method="Radau", rtol=params.integrator.rtol, atol=setup.atol)
+    y = sol.y[:, -1]
+    belts = belt_rest_lengths(y, model, 0.0)
+
+    def crash(t, y):
+        return brake_env.simulator.derivative.evaluate(
+            y, STIMULATION, params, setup.pulse_model.acceleration_at(t - setup.t_impact),
+            belts, model=model)[0]
+
+    solve_ivp(crash, (setup.t_impact, setup.t_end), y, method="Radau",
+              rtol=params.integrator.rtol, atol=setup.atol,
+              max_step=params.integrator.max_step_crash)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--json", default=None, help="also write the numbers to this file")
+    args = parser.parse_args()
+    out = {"cores": os.cpu_count()}
+    out["derivative_us"] = bench_derivative()
+    print(f"state derivative (with Jacobian parts): {out['derivative_us']:.2f} us")
+    times = bench_trial(args.repeats)
+    out["trial_ms_median"] = statistics.median(times)
+    out["trial_ms_min"] = min(times)
+    print(f"full trial (braking + crash), one core: median {out['trial_ms_median']:.1f} ms, "
+          f"min {out['trial_ms_min']:.1f} ms over {args.repeats}")
+    out["batch_s"] = bench_batch(args.trials)
+    out["batch_trials"] = args.trials
+    print(f"{args.trials} trials via simulate_trials on {os.cpu_count()} cores: "
+          f"{out['batch_s']:.2f} s ({args.trials / out['batch_s']:.0f} trials/s)")
+    out["radau_s"] = bench_radau()
+    out["radau_ratio"] = out["radau_s"] * 1e3 / out["trial_ms_median"]
+    print(f"scipy Radau, same derivative and tolerance: {out['radau_s']:.2f} s per trial "
+          f"({out['radau_ratio']:.0f}x slower)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
