@@ -1,0 +1,351 @@
+"""The relaxed seated phase (brake_env.simulator.seated) against SPEC sections 4, 5 and 7.
+
+After 2 s at the stimulation floor the driver must sit still and physically: nothing passes
+through a surface, the external forces carry the body weight, the back rests on the seat back,
+both feet on the floorpan/toepan, the hip on the seat.  Positions are recomputed here with an
+independent forward kinematics written from SPEC sections 0-1, and the contact forces with the
+SPEC laws, so the checks do not rest on the code under test.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brake_env.params import ModelParams
+
+WEIGHT = 76.6 * 9.81
+H = 1.75
+L_HAT, L_THIGH, L_SHANK = 0.28 * H, 0.245 * H, 0.246 * H
+HEEL, TOE, PLANTAR = (-0.0583, -0.0683), (0.1577, -0.0683), -0.0683
+
+# SPEC section 5 surfaces, start -> end with the outward normal to the left (into the cabin)
+SURFACES = {
+    "floorpan": ((-0.60, 0.0), (0.0, 0.0)),
+    "toepan": ((0.0, 0.0), (0.30, 0.30)),
+    "seat_pan": ((-0.88, 0.17), (-0.40, 0.29)),
+    "seat_back": ((-1.155, 0.759), (-0.88, 0.17)),
+}
+FOOT_SURFACES = ("floorpan", "toepan")
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    """Point the disk cache to a fresh folder, so the state is computed by the current code."""
+    folder = tmp_path_factory.mktemp("seated_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("BRAKE_ENV_CACHE", str(folder))
+        yield folder
+
+
+@pytest.fixture(scope="module")
+def seated(cache_dir):
+    from brake_env.simulator import seated as seated_module
+    from brake_env.simulator.seated import seated_state
+
+    params = ModelParams()
+    # The in-memory cache may hold a state another test module loaded from the default disk
+    # cache (keyed by the parameter hash only, so possibly written by older code): drop it so
+    # the relaxed phase is integrated here by the current code.
+    seated_module._memory.pop(params.hash, None)
+    start = time.perf_counter()
+    y = seated_state(params)
+    elapsed = time.perf_counter() - start
+    return params, y, elapsed
+
+
+# ---------------------------------------------------------------------------------------------
+# Independent kinematics and contact laws
+
+
+def segment_frames(q):
+    """Absolute angle and origin of the 7 segments (HAT, thigh/shank/foot right, then left)."""
+    phi = np.zeros(7)
+    origin = np.zeros((7, 2))
+    phi[0] = q[2]
+    origin[0] = q[0], q[1]
+    for side in range(2):
+        b, c = 1 + 3 * side, 3 + 3 * side
+        phi[b] = q[2] + q[c]
+        phi[b + 1] = phi[b] + q[c + 1]
+        phi[b + 2] = phi[b + 1] + q[c + 2]
+        origin[b] = origin[0]
+        # the distal joint sits at (0, -L) in the proximal segment's frame
+        origin[b + 1] = origin[b] + L_THIGH * np.array([math.sin(phi[b]), -math.cos(phi[b])])
+        origin[b + 2] = origin[b + 1] + L_SHANK * np.array([math.sin(phi[b + 1]),
+                                                            -math.cos(phi[b + 1])])
+    return phi, origin
+
+
+def world(q, seg, lx, ly):
+    phi, origin = segment_frames(q)
+    c, s = math.cos(phi[seg]), math.sin(phi[seg])
+    return origin[seg] + np.array([c * lx - s * ly, s * lx + c * ly])
+
+
+def surface_frame(name):
+    (ax, ay), (bx, by) = SURFACES[name]
+    length = math.hypot(bx - ax, by - ay)
+    t = np.array([bx - ax, by - ay]) / length
+    n = np.array([-t[1], t[0]])
+    return np.array([ax, ay]), t, n, length
+
+
+def penetration(point, name):
+    """(penetration, inside-extent) of a point against a surface."""
+    a, t, n, length = surface_frame(name)
+    d = point - a
+    along = d @ t
+    return -(d @ n), 0.0 <= along <= length
+
+
+def contact_elements():
+    """(segment, lx, ly, law, surfaces) from the SPEC section 4 layout."""
+    out = []
+    span = TOE[0] - HEEL[0]
+    for seg in (3, 6):
+        for start, end, count in ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 1.0, 8)):
+            for k in range(count):
+                x = HEEL[0] + span * (start + (end - start) * (k + 0.5) / count)
+                out.append((seg, x, PLANTAR, "foot", FOOT_SURFACES))
+    for seg in (1, 4):
+        for k in range(30):
+            out.append((seg, -0.07, -0.85 * L_THIGH * k / 29, "thigh", ("seat_pan",)))
+    for lx, ly in ((-0.09, 0.08), (-0.10, 0.40)):
+        out.append((0, lx, ly, "back", ("seat_back",)))
+    return out
+
+
+def smooth_signed_power(v, e, vs=1e-3):
+    """sgn(v)|v|^e; below vs the odd cubic a x + b x^3 (x = |v|/vs) matching value and slope at
+    vs: a + b = 1, a + 3 b = e."""
+    r = abs(v)
+    if r >= vs:
+        value = r**e
+    else:
+        x = r / vs
+        value = vs**e * ((3 - e) / 2 * x + (e - 1) / 2 * x**3)
+    return math.copysign(value, v) if v != 0 else 0.0
+
+
+def normal_law(law, p, p_dot):
+    if law == "foot":
+        f = 8839 * p**1.066 + 376.8 * p**0.4456 * smooth_signed_power(p_dot, 0.3896)
+    elif law == "thigh":
+        f = 657.12 * p + 57.92 * p_dot
+    else:
+        f = 19715.0 * p + 1737.5 * p_dot
+    return max(f, 0.0)
+
+
+def external_forces(y):
+    """Sum of contact forces (normal + friction) by the SPEC laws, per surface, and per-element
+    penetrations; velocities by central differences of the independent kinematics."""
+    q, qd = y[:9], y[9:18]
+    h = 1e-7
+    totals = {name: np.zeros(2) for name in SURFACES}
+    per_foot = {3: 0.0, 6: 0.0}
+    pens = []
+    for seg, lx, ly, law, names in contact_elements():
+        point = world(q, seg, lx, ly)
+        vel = (world(q + h * qd, seg, lx, ly) - world(q - h * qd, seg, lx, ly)) / (2 * h)
+        for name in names:
+            p, inside = penetration(point, name)
+            pens.append((seg, law, name, p if inside else -1.0))
+            if p <= 0 or not inside:
+                continue
+            _, t, n, _ = surface_frame(name)
+            fn = normal_law(law, p, -(vel @ n))
+            vt = vel @ t
+            ft = -1.0 * fn * vt / math.sqrt(vt**2 + 0.05**2)
+            totals[name] += fn * n + ft * t
+            if seg in per_foot:
+                per_foot[seg] += fn
+    return totals, per_foot, pens
+
+
+def describe(y):
+    q = y[:9]
+    deg = np.degrees(q[2:])
+    return (f"hip at ({q[0]:.4f}, {q[1]:.4f}) m; HAT {deg[0]:.1f} deg; right hip/knee/ankle "
+            f"{deg[1]:.1f}/{deg[2]:.1f}/{deg[3]:.1f} deg; left {deg[4]:.1f}/{deg[5]:.1f}/"
+            f"{deg[6]:.1f} deg")
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_independent_kinematics_agree_with_segment_points(seated):
+    from brake_env.model.body import segment_points
+
+    params, y, _ = seated
+    pts = segment_points(y[:9], params)
+    for side, base in (("r", 1), ("l", 4)):
+        assert pts[f"knee_{side}"] == pytest.approx(segment_frames(y[:9])[1][base + 1], abs=1e-12)
+        assert pts[f"ankle_{side}"] == pytest.approx(segment_frames(y[:9])[1][base + 2],
+                                                     abs=1e-12)
+        assert pts[f"heel_{side}"] == pytest.approx(world(y[:9], base + 2, *HEEL), abs=1e-12)
+        assert pts[f"toe_{side}"] == pytest.approx(world(y[:9], base + 2, *TOE), abs=1e-12)
+    assert pts["shoulder"] == pytest.approx(world(y[:9], 0, 0.0, L_HAT), abs=1e-12)
+
+
+def test_seated_posture_report(seated):
+    params, y, elapsed = seated
+    print(f"\nseated_state: {describe(y)}; first call {elapsed:.2f} s")
+    assert y.shape == (30,) and np.all(np.isfinite(y))
+    # activations at the stimulation floor
+    assert y[24:30] == pytest.approx(np.full(6, 0.005), abs=1e-9)
+
+
+def test_nothing_passes_through_a_surface(seated):
+    _, y, _ = seated
+    q = y[:9]
+    _, _, pens = external_forces(y)
+    foot_back = [p for seg, law, name, p in pens if law in ("foot", "back")]
+    seat = [p for seg, law, name, p in pens if law == "thigh"]
+    msg = f"{describe(y)}; max foot/back {max(foot_back):.4f} m, seat {max(seat):.4f} m"
+    print("\n" + msg)
+    assert max(foot_back) < 0.02, msg
+    # The seat pan carries most of the weight (about 720 N) on 60 linear elements of
+    # 657.12 N/m: the loaded elements sink 720 / (60 * 657.12) = 1.8 cm on average, more at
+    # the hip end. 5 cm is a seat cushion's compression, not a thigh through the seat.
+    assert max(seat) < 0.05, msg
+    # landmarks and the segment axes against every surface within its extent
+    phi, origin = segment_frames(q)
+    landmarks = {"heel_r": world(q, 3, *HEEL), "toe_r": world(q, 3, *TOE),
+                 "heel_l": world(q, 6, *HEEL), "toe_l": world(q, 6, *TOE)}
+    for name, point in landmarks.items():
+        for surface in SURFACES:
+            p, inside = penetration(point, surface)
+            assert not inside or p < 0.02, (name, surface, p, msg)
+    axes = {"hat": (origin[0], world(q, 0, 0.0, L_HAT))}
+    for side, b in (("r", 1), ("l", 4)):
+        axes[f"thigh_{side}"] = (origin[b], origin[b + 1])
+        axes[f"shank_{side}"] = (origin[b + 1], origin[b + 2])
+        axes[f"foot_{side}"] = (origin[b + 2], world(q, b + 2, *TOE))
+        axes[f"heel_{side}"] = (origin[b + 2], world(q, b + 2, *HEEL))
+    for name, (p0, p1) in axes.items():
+        for s in np.linspace(0.0, 1.0, 51):
+            point = p0 + s * (p1 - p0)
+            for surface in SURFACES:
+                p, inside = penetration(point, surface)
+                # bones stay on the cabin side; the foot's skin may compress by < 2 cm
+                limit = 0.02 if name.startswith(("foot", "heel")) and s > 0.9 else 0.0
+                assert not inside or p <= limit, (name, s, surface, p, msg)
+
+
+def test_joints_above_the_floor_and_hip_on_the_seat(seated):
+    _, y, _ = seated
+    q = y[:9]
+    phi, origin = segment_frames(q)
+    msg = describe(y)
+    for b in (1, 4):
+        knee, ankle = origin[b + 1], origin[b + 2]
+        assert knee[1] > 0.15, msg
+        assert ankle[1] > 0.03, msg
+        # ankles behind (rearward of) the toepan
+        assert penetration(ankle, "toepan")[0] < 0.0, msg
+    hip = origin[0]
+    p_pan, inside = penetration(hip, "seat_pan")
+    assert inside, msg  # the hip is over the seat pan
+    assert -0.12 < p_pan < 0.0, msg  # ... above it, by less than 12 cm
+    assert penetration(hip, "seat_back")[0] < 0.0, msg  # in front of the seat back
+    # near the nominal hip of a seated driver (SPEC section 5: near (-0.73, 0.29))
+    assert math.hypot(hip[0] + 0.73, hip[1] - 0.29) < 0.15, msg
+
+
+def test_external_forces_balance_body_weight(seated):
+    from brake_env.simulator.derivative import D_EXT_X, D_EXT_Y, D_SEAT_X, D_SEAT_Y, evaluate
+
+    params, y, _ = seated
+    _, diag, ok = evaluate(y, np.full(6, 0.005), params)
+    assert ok
+    msg = (f"external force ({diag[D_EXT_X]:.2f}, {diag[D_EXT_Y]:.2f}) N vs weight "
+           f"{WEIGHT:.2f} N; {describe(y)}")
+    print("\n" + msg)
+    assert diag[D_EXT_Y] == pytest.approx(WEIGHT, rel=0.01), msg
+    assert abs(diag[D_EXT_X]) < 5.0, msg
+    # The same forces from the SPEC laws on the independent kinematics.
+    totals, _, _ = external_forces(y)
+    total = sum(totals.values())
+    assert diag[D_EXT_X] == pytest.approx(total[0], abs=1e-3 + 1e-6 * WEIGHT), totals
+    assert diag[D_EXT_Y] == pytest.approx(total[1], abs=1e-3 + 1e-6 * WEIGHT), totals
+    seat = totals["seat_pan"] + totals["seat_back"]
+    assert diag[D_SEAT_X] == pytest.approx(seat[0], abs=1e-3)
+    assert diag[D_SEAT_Y] == pytest.approx(seat[1], abs=1e-3)
+
+
+def test_near_rest(seated):
+    params, y, _ = seated
+    qd = y[9:18]
+    assert np.max(np.abs(qd)) < 0.1, f"q_dot = {np.round(qd, 4)}; {describe(y)}"
+    # kinetic energy below 1 mJ per kg of body mass
+    from brake_env.model.body import dynamics
+
+    mass_matrix, _ = dynamics(y[:9], qd, params)
+    kinetic = 0.5 * qd @ mass_matrix @ qd
+    assert kinetic < 1e-3 * 76.6, kinetic
+
+
+def test_back_on_the_seat_back_and_feet_on_the_floor(seated):
+    _, y, _ = seated
+    totals, per_foot, pens = external_forces(y)
+    msg = describe(y)
+    back = [p for seg, law, name, p in pens if law == "back"]
+    assert len(back) == 2
+    assert max(back) > 0.0, (back, msg)          # the back rests on the seat back
+    assert totals["seat_back"] @ surface_frame("seat_back")[2] > 10.0, (totals, msg)
+    for seg in (3, 6):                           # both feet touch the floorpan or toepan
+        foot = [p for s, law, name, p in pens if s == seg]
+        assert max(foot) > 0.0, (seg, msg)
+        assert per_foot[seg] > 2.0, (seg, per_foot, msg)
+    thighs = [p for seg, law, name, p in pens if law == "thigh"]
+    assert sum(p > 0 for p in thighs) > 30, msg  # thighs on the seat pan
+
+
+# ---------------------------------------------------------------------------------------------
+# Cache
+
+
+def test_seated_state_is_cached(seated):
+    from brake_env.simulator.seated import seated_state
+
+    params, y, _ = seated
+    start = time.perf_counter()
+    again = seated_state(params)
+    elapsed = time.perf_counter() - start
+    assert elapsed < 0.1, elapsed
+    assert again.tobytes() == y.tobytes()
+    # a copy: mutating the result does not corrupt the cache
+    again[0] += 1.0
+    assert seated_state(params).tobytes() == y.tobytes()
+    # an equal record (rebuilt from JSON) hits the same entry
+    assert seated_state(ModelParams.from_json(params.to_json())).tobytes() == y.tobytes()
+
+
+def test_parameter_change_changes_hash_and_cache_key(cache_dir):
+    from brake_env.simulator.seated import _cache_file
+
+    p = ModelParams()
+    changed = p.replace(contacts={"friction": 0.9})
+    assert changed.hash != p.hash
+    assert _cache_file(changed) != _cache_file(p)
+    assert p.hash in _cache_file(p).name and changed.hash in _cache_file(changed).name
+    assert _cache_file(p).parent == Path(os.environ["BRAKE_ENV_CACHE"])
+
+
+def test_disk_cache_written_by_another_process_has_the_same_bits(seated, tmp_path):
+    params, y, _ = seated
+    code = ("from brake_env.simulator.seated import seated_state; seated_state()")
+    env = dict(os.environ, BRAKE_ENV_CACHE=str(tmp_path))
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600,
+                   capture_output=True)
+    stored = np.load(tmp_path / f"seated-{params.hash}.npy")
+    assert stored.tobytes() == y.tobytes()
