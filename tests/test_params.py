@@ -326,6 +326,30 @@ def test_body_defaults_match_spec_table():
     assert isinstance(b.thigh, SegmentParams)
 
 
+def _segment_mass(b):
+    return b.hat.mass + 2 * (b.thigh.mass + b.shank.mass + b.foot.mass)
+
+
+def test_segment_masses_add_up_to_body_mass():
+    # Winter fractions 0.678 + 2 (0.100 + 0.0465 + 0.0145) = 1
+    b = ModelParams().body
+    assert _segment_mass(b) == pytest.approx(76.6, rel=1e-12)
+    assert b.weight == pytest.approx(_segment_mass(b) * 9.81, rel=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: body.body_mass (and body.height) are accepted but inert: replace(body={'body_mass': "
+    "90}) leaves every segment at the 76.6 kg scaling (total 76.6 kg), so body.weight = 882.9 N "
+    "disagrees with the simulated body (751.4 N) while the hash/cache key changes. Expected "
+    "either rescaled segments or a ValueError."))
+def test_changing_body_mass_is_consistent_or_rejected():
+    try:
+        b = ModelParams().replace(body={"body_mass": 90.0}).body
+    except ValueError:
+        return
+    assert _segment_mass(b) == pytest.approx(90.0, rel=1e-9)
+
+
 def test_muscle_defaults_match_spec_table_1():
     m = ModelParams().muscles
     assert MUSCLE_NAMES == ("glutei", "hamstrings", "rectus_femoris", "vasti", "gastrocnemius",
