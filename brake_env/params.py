@@ -81,21 +81,31 @@ def _winter_segment(mass_fraction: float, length_fraction: float, com_fraction: 
                          inertia=mass * (gyration * length) ** 2)
 
 
+def winter_segments(body_mass: float = 76.6, height: float = 1.75
+                    ) -> dict[str, SegmentParams]:
+    """HAT, thigh, shank and foot from Winter's (Dempster-based) table scaled to a subject of
+    ``body_mass`` (kg) and ``height`` (m); SPEC section 1.  Pass the result to ``BodyParams`` to
+    simulate another subject: ``BodyParams(**winter_segments(90.0, 1.85))``."""
+    return {
+        "hat": _winter_segment(0.678, 0.28, 0.626, 0.496, body_mass, height, upward=True),
+        "thigh": _winter_segment(0.100, 0.245, 0.433, 0.323, body_mass, height, upward=False),
+        "shank": _winter_segment(0.0465, 0.246, 0.433, 0.302, body_mass, height, upward=False),
+        "foot": SegmentParams(mass=0.0145 * body_mass, length=0.152 * height,
+                              com=(0.0747, -0.0341),
+                              inertia=0.0145 * body_mass * (0.475 * 0.152 * height) ** 2),
+    }
+
+
 @dataclass(frozen=True)
 class BodyParams:
-    """Segment parameters (SPEC section 1): Winter's table scaled to a 50th percentile male."""
+    """Segment parameters (SPEC section 1): Winter's table scaled to a 50th percentile male
+    (76.6 kg, 1.75 m).  The body mass is the sum of the segment masses (:attr:`body_mass`), so it
+    cannot disagree with them; use :func:`winter_segments` to scale to another subject."""
 
-    body_mass: float = 76.6
-    height: float = 1.75
-    hat: SegmentParams = field(default_factory=lambda: _winter_segment(
-        0.678, 0.28, 0.626, 0.496, 76.6, 1.75, upward=True))
-    thigh: SegmentParams = field(default_factory=lambda: _winter_segment(
-        0.100, 0.245, 0.433, 0.323, 76.6, 1.75, upward=False))
-    shank: SegmentParams = field(default_factory=lambda: _winter_segment(
-        0.0465, 0.246, 0.433, 0.302, 76.6, 1.75, upward=False))
-    foot: SegmentParams = field(default_factory=lambda: SegmentParams(
-        mass=0.0145 * 76.6, length=0.152 * 1.75, com=(0.0747, -0.0341),
-        inertia=0.0145 * 76.6 * (0.475 * 0.152 * 1.75) ** 2))
+    hat: SegmentParams = field(default_factory=lambda: winter_segments()["hat"])
+    thigh: SegmentParams = field(default_factory=lambda: winter_segments()["thigh"])
+    shank: SegmentParams = field(default_factory=lambda: winter_segments()["shank"])
+    foot: SegmentParams = field(default_factory=lambda: winter_segments()["foot"])
     heel_x: float = -0.0583
     """Heel point (posterior calcaneus), foot-frame x (m)."""
     toe_x: float = 0.1577
@@ -103,6 +113,11 @@ class BodyParams:
     plantar_y: float = -0.0683
     """Plantar line, foot-frame y (m)."""
     gravity: float = GRAVITY
+
+    @property
+    def body_mass(self) -> float:
+        """Total mass (kg): HAT plus two legs."""
+        return self.hat.mass + 2.0 * (self.thigh.mass + self.shank.mass + self.foot.mass)
 
     @property
     def weight(self) -> float:
@@ -237,6 +252,9 @@ class CabinParams:
     toepan: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.30, 0.30))
     seat_pan: tuple[tuple[float, float], tuple[float, float]] = ((-0.88, 0.17), (-0.40, 0.29))
     seat_back: tuple[tuple[float, float], tuple[float, float]] = ((-1.155, 0.759), (-0.88, 0.17))
+    junction_margin: float = 0.05
+    """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
+    shared end point, so a point just beneath the concave corner still meets a surface."""
 
     @property
     def seat_bight(self) -> tuple[float, float]:
@@ -389,25 +407,57 @@ _DATACLASS_FIELDS = {
 }
 
 
+def _check_finite(value: Any, path: str) -> None:
+    """Every number anywhere in the record must be finite (bools are switches, not numbers)."""
+    if dataclasses.is_dataclass(value):
+        for f in dataclasses.fields(value):
+            _check_finite(getattr(value, f.name), f"{path}.{f.name}" if path else f.name)
+    elif isinstance(value, tuple):
+        for k, item in enumerate(value):
+            _check_finite(item, f"{path}[{k}]")
+    elif isinstance(value, bool):
+        return
+    elif isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError(f"{path} must be a finite number, got {value!r}")
+    else:
+        raise ValueError(f"{path} must be a number, got {value!r}")
+
+
 def _validate(p: ModelParams) -> None:
     """Reject values that cannot be physical, naming the parameter."""
+    _check_finite(p, "")
 
     def positive(path: str, value: float) -> None:
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        if not value > 0:
             raise ValueError(f"{path} must be a finite positive number, got {value!r}")
+
+    def non_negative(path: str, value: float) -> None:
+        if not value >= 0:
+            raise ValueError(f"{path} must be >= 0, got {value!r}")
+
+    def count(path: str, value: Any, minimum: int) -> None:
+        if isinstance(value, bool) or int(value) != value or value < minimum:
+            raise ValueError(f"{path} must be a whole number >= {minimum}, got {value!r}")
 
     for name in ("hat", "thigh", "shank", "foot"):
         seg = getattr(p.body, name)
         for attr in ("mass", "length", "inertia"):
             positive(f"body.{name}.{attr}", getattr(seg, attr))
+        if len(seg.com) != 2:
+            raise ValueError(f"body.{name}.com must be (x, y), got {seg.com!r}")
     positive("body.gravity", p.body.gravity)
+    if not p.body.heel_x < p.body.toe_x:
+        raise ValueError(f"body.heel_x ({p.body.heel_x}) must lie behind body.toe_x "
+                         f"({p.body.toe_x})")
     m = p.muscles
     n = m.n
     for attr in ("max_force", "length_at_zero", "slack_length", "optimal_length", "width",
                  "moment_arm_hip", "moment_arm_knee", "moment_arm_ankle"):
         values = getattr(m, attr)
-        if len(values) != n or not all(math.isfinite(v) for v in values):
-            raise ValueError(f"muscles.{attr} must hold {n} finite numbers, got {values!r}")
+        if len(values) != 6:
+            raise ValueError(f"muscles.{attr} must hold 6 numbers ({', '.join(MUSCLE_NAMES)}), "
+                             f"got {values!r}")
     for attr in ("max_force", "slack_length", "optimal_length", "width"):
         for i, v in enumerate(getattr(m, attr)):
             positive(f"muscles.{attr}[{MUSCLE_NAMES[i] if n == 6 else i}]", v)
@@ -418,26 +468,47 @@ def _validate(p: ModelParams) -> None:
         raise ValueError(f"muscles.fv_gmax must exceed 1, got {m.fv_gmax!r}")
     if not m.min_stimulation < 1.0:
         raise ValueError(f"muscles.min_stimulation must be below 1, got {m.min_stimulation!r}")
+    pa = p.passive
+    non_negative("passive.joint_damping", pa.joint_damping)
+    positive("passive.stop_stiffness", pa.stop_stiffness)
+    if len(pa.range_of_motion_deg) != 3:
+        raise ValueError("passive.range_of_motion_deg must hold (lower, upper) for hip, knee and "
+                         "ankle")
+    for joint, bounds in zip(("hip", "knee", "ankle"), pa.range_of_motion_deg, strict=True):
+        if len(bounds) != 2 or not bounds[0] < bounds[1]:
+            raise ValueError(f"passive.range_of_motion_deg ({joint}) must be (lower, upper) with "
+                             f"lower < upper, got {bounds!r}")
     c = p.contacts
     for attr in ("foot_a", "foot_b", "foot_c", "foot_d", "foot_e", "thigh_stiffness",
-                 "back_stiffness", "friction_velocity", "velocity_smoothing"):
+                 "back_stiffness", "friction_velocity", "velocity_smoothing", "thigh_extent"):
         positive(f"contacts.{attr}", getattr(c, attr))
-    if c.friction < 0 or not math.isfinite(c.friction):
-        raise ValueError(f"contacts.friction must be >= 0, got {c.friction!r}")
-    for k, (start, end, count) in enumerate(c.foot_regions):
-        if not (0.0 <= start < end <= 1.0) or int(count) != count or count < 1:
-            raise ValueError(f"contacts.foot_regions[{k}] = {(start, end, count)!r} must be "
-                             "(start, end, count) with 0 <= start < end <= 1 and count >= 1")
+    for attr in ("friction", "thigh_damping", "back_damping", "thigh_offset"):
+        non_negative(f"contacts.{attr}", getattr(c, attr))
+    count("contacts.thigh_count", c.thigh_count, 2)
+    for k, region in enumerate(c.foot_regions):
+        if len(region) != 3:
+            raise ValueError(f"contacts.foot_regions[{k}] must be (start, end, count)")
+        start, end, n_elements = region
+        count(f"contacts.foot_regions[{k}] count", n_elements, 1)
+        if not 0.0 <= start < end <= 1.0:
+            raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
+                             "0 <= start < end <= 1")
+    be = p.belts
+    for attr in ("lap_strain_at_reference", "shoulder_strain_at_reference", "reference_force"):
+        positive(f"belts.{attr}", getattr(be, attr))
+    non_negative("belts.slack", be.slack)
+    non_negative("cabin.junction_margin", p.cabin.junction_margin)
     pr = p.protocol
-    for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin"):
+    for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin",
+                 "max_pedal_force", "max_heel_distance", "max_hat_com_height"):
         positive(f"protocol.{attr}", getattr(pr, attr))
     if len(pr.initial_posture_deg) != 9:
         raise ValueError("protocol.initial_posture_deg must hold 9 numbers (q, angles in deg)")
+    if len(pr.initial_hip) != 2:
+        raise ValueError("protocol.initial_hip must be (x, y)")
     it = p.integrator
     for attr in ("rtol", "atol_position", "atol_velocity", "atol_muscle_length",
                  "atol_activation", "max_step", "max_step_crash", "min_step",
                  "pulse_sample_dt"):
         positive(f"integrator.{attr}", getattr(it, attr))
-    positive("passive.stop_stiffness", p.passive.stop_stiffness)
-    if not (math.isfinite(p.belts.slack) and p.belts.slack >= 0):
-        raise ValueError(f"belts.slack must be >= 0, got {p.belts.slack!r}")
+    count("integrator.max_steps", it.max_steps, 1)

@@ -70,7 +70,7 @@ def element_row(law, params):
 def floor_surface():
     """One floor row: start (-1, 0), tangent (1, 0), length 2, normal (0, 1)."""
     s = np.zeros((1, SURF_COLUMNS))
-    s[0] = (-1.0, 0.0, 1.0, 0.0, 2.0, 0.0, 1.0)
+    s[0, :7] = (-1.0, 0.0, 1.0, 0.0, 2.0, 0.0, 1.0)
     return s
 
 
@@ -247,13 +247,18 @@ def test_sloped_toepan_contact():
 
 def test_surface_table_hand_values():
     s = surface_table(ModelParams())
-    assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0], abs=1e-15)
-    assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2],
-                                      rel=1e-14, abs=1e-15)
+    # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it
+    assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05],
+                                        abs=1e-15)
+    assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
+                                       0.05, 0.0], rel=1e-14, abs=1e-15)
+    # the seat bight joins seat pan (start) and seat back (end)
+    assert (s[SEAT_PAN, 7], s[SEAT_PAN, 8], s[SEAT_BACK, 7], s[SEAT_BACK, 8]) == (
+        0.05, 0.0, 0.0, 0.05)
     # seat pan (-0.88, 0.17) -> (-0.40, 0.29): 14 deg nose-up, normal up
     length = math.hypot(0.48, 0.12)
-    assert s[SEAT_PAN] == pytest.approx([-0.88, 0.17, 0.48 / length, 0.12 / length, length,
-                                         -0.12 / length, 0.48 / length], rel=1e-13)
+    assert s[SEAT_PAN, :7] == pytest.approx([-0.88, 0.17, 0.48 / length, 0.12 / length,
+                                             length, -0.12 / length, 0.48 / length], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
     # seat back: normal points forward (into the cabin), 25 deg from vertical
     nx, ny = s[SEAT_BACK, 5], s[SEAT_BACK, 6]
@@ -262,12 +267,6 @@ def test_surface_table_hand_values():
     assert s[SEAT_BACK, 4] == pytest.approx(math.hypot(0.275, 0.589), rel=1e-13)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: concave floorpan/toepan corner has a gap. A point below the floor just forward of the "
-    "junction, e.g. (0.002, -0.004), is outside the floorpan's extent (along = 0.602 > 0.6) and "
-    "outside the toepan's (along = (x + y)/sqrt 2 < 0), so it gets no force from either, although "
-    "it is 4 mm inside the solid. The foot-element force drops from 24.6 N at x = 0 to 0 for "
-    "0 < x < 0.004 and jumps to 35.5 N at x = 0.004."))
 def test_no_gap_in_the_floor_toepan_corner():
     params = ModelParams()
     surfaces = surface_table(params)

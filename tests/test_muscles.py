@@ -330,12 +330,6 @@ def test_isometric_ce_length_gives_zero_velocity(tables, seated_q, i, activation
     assert abs(muscle_state(i, length_mt, length_ce, activation, table, const)[1]) < 1e-9 * lopt
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: isometric_ce_length returns L_mt - L_slack (<= 0) when the musculotendon is shorter "
-    "than the tendon's slack length, e.g. soleus at L_mt = 0.2 m (slack 0.245 m) gives "
-    "L_CE = -0.045 m, violating the SPEC guard L_CE > 0. Reached with the default table at "
-    "ankle plantarflexion beyond 42 deg (0.201 + 0.053 (phi + pi/2) < 0.245) and at every "
-    "seated posture with ankle_length_offset=False."))
 @pytest.mark.parametrize("activation", [0.005, 1.0])
 def test_isometric_ce_length_positive_with_slack_tendon(tables, activation):
     table, const = tables

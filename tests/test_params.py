@@ -14,7 +14,13 @@ import sys
 
 import pytest
 
-from brake_env.params import MUSCLE_NAMES, ModelParams, SegmentParams
+from brake_env.params import (
+    MUSCLE_NAMES,
+    BodyParams,
+    ModelParams,
+    SegmentParams,
+    winter_segments,
+)
 
 REL = 1e-12
 
@@ -198,27 +204,9 @@ def test_from_json_rejects_wrong_tuple_length_and_type():
 
 # Every numeric leaf of the record, set to NaN, must be rejected with an error naming it: a NaN
 # geometry, count or damping cannot be physical and otherwise only surfaces deep inside the
-# compiled model (or not at all).  The groups below were found to accept NaN somewhere.
-_NAN_GAPS = {
-    "body": "body_mass, height, segment com, heel_x, toe_x, plantar_y accept NaN",
-    "passive": "joint_damping and range_of_motion_deg accept NaN",
-    "contacts": "thigh_count, thigh_extent, thigh_offset, thigh_damping, back_points, "
-                "back_damping accept NaN; NaN in a foot_regions count raises 'cannot convert "
-                "float NaN to integer' without naming contacts.foot_regions",
-    "belts": "anchors, points, lap/shoulder_strain_at_reference, reference_force accept NaN",
-    "cabin": "every surface coordinate accepts NaN (only caught later by surface_table)",
-    "protocol": "max_pedal_force, max_heel_distance, max_hat_com_height, initial_posture_deg, "
-                "initial_hip accept NaN",
-    "integrator": "max_steps accepts NaN",
-}
-
-
-@pytest.mark.parametrize("group", [
-    pytest.param(g, marks=pytest.mark.xfail(strict=True, reason="BUG: " + _NAN_GAPS[g]))
-    if g in _NAN_GAPS else g
-    for g in ("body", "muscles", "passive", "contacts", "belts", "cabin", "protocol",
-              "integrator")
-])
+# compiled model (or not at all).
+@pytest.mark.parametrize("group", ["body", "muscles", "passive", "contacts", "belts", "cabin",
+                                   "protocol", "integrator"])
 def test_every_numeric_field_rejects_nan(group):
     base = _plain(ModelParams())
     accepted = []
@@ -238,21 +226,10 @@ def test_every_numeric_field_rejects_nan(group):
 
 
 @pytest.mark.parametrize("group, values, name", [
-    pytest.param("contacts", {"thigh_count": 1}, "contacts.thigh_count", marks=pytest.mark.xfail(
-        strict=True, reason="BUG: thigh_count=1 is accepted; element_table then divides by "
-                            "thigh_count - 1 = 0 (ZeroDivisionError)")),
-    pytest.param("contacts", {"thigh_damping": -57.92}, "contacts.thigh_damping",
-                 marks=pytest.mark.xfail(strict=True, reason="BUG: negative contact damping "
-                                                             "accepted")),
-    pytest.param("passive", {"joint_damping": -0.5}, "passive.joint_damping",
-                 marks=pytest.mark.xfail(strict=True, reason="BUG: negative joint damping "
-                                                             "accepted")),
-    pytest.param("belts", {"lap_strain_at_reference": 0.0}, "belts.lap_strain_at_reference",
-                 marks=pytest.mark.xfail(strict=True, reason="BUG: zero belt strain accepted; "
-                                                             "the belt stiffness divides by "
-                                                             "it")),
-    pytest.param("body", {"body_mass": -76.6}, "body.body_mass", marks=pytest.mark.xfail(
-        strict=True, reason="BUG: negative body_mass accepted")),
+    ("contacts", {"thigh_count": 1}, "contacts.thigh_count"),
+    ("contacts", {"thigh_damping": -57.92}, "contacts.thigh_damping"),
+    ("passive", {"joint_damping": -0.5}, "passive.joint_damping"),
+    ("belts", {"lap_strain_at_reference": 0.0}, "belts.lap_strain_at_reference"),
     ("body", {"gravity": -9.81}, "body.gravity"),
     ("muscles", {"max_velocity": 0.0}, "muscles.max_velocity"),
 ])
@@ -288,7 +265,7 @@ def dataclass_fields_equal_except(a, b, names):
 
 def test_body_defaults_match_spec_table():
     b = ModelParams().body
-    assert b.body_mass == 76.6 and b.height == 1.75 and b.gravity == 9.81
+    assert b.body_mass == pytest.approx(76.6, rel=1e-12) and b.gravity == 9.81
     # SPEC section 1 table (printed to 4-5 digits): mass, length, |COM y|, inertia.
     table = {
         "hat": (51.935, 0.490, 0.3067, 3.068),
@@ -337,17 +314,14 @@ def test_segment_masses_add_up_to_body_mass():
     assert b.weight == pytest.approx(_segment_mass(b) * 9.81, rel=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: body.body_mass (and body.height) are accepted but inert: replace(body={'body_mass': "
-    "90}) leaves every segment at the 76.6 kg scaling (total 76.6 kg), so body.weight = 882.9 N "
-    "disagrees with the simulated body (751.4 N) while the hash/cache key changes. Expected "
-    "either rescaled segments or a ValueError."))
-def test_changing_body_mass_is_consistent_or_rejected():
-    try:
-        b = ModelParams().replace(body={"body_mass": 90.0}).body
-    except ValueError:
-        return
-    assert _segment_mass(b) == pytest.approx(90.0, rel=1e-9)
+def test_body_mass_is_derived_from_the_segments():
+    # The total mass cannot disagree with the segments; another subject is scaled with Winter.
+    with pytest.raises(ValueError, match="body_mass"):
+        ModelParams().replace(body={"body_mass": 90.0})
+    b = BodyParams(**winter_segments(90.0, 1.85))
+    assert _segment_mass(b) == pytest.approx(90.0, rel=1e-12)
+    assert b.body_mass == pytest.approx(90.0, rel=1e-12)
+    assert b.thigh.length == pytest.approx(0.245 * 1.85, rel=1e-12)
 
 
 def test_muscle_defaults_match_spec_table_1():

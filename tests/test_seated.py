@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from brake_env.params import ModelParams
+from brake_env.simulator.seated import code_digest
 
 WEIGHT = 76.6 * 9.81
 H = 1.75
@@ -347,5 +348,5 @@ def test_disk_cache_written_by_another_process_has_the_same_bits(seated, tmp_pat
     env = dict(os.environ, BRAKE_ENV_CACHE=str(tmp_path))
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600,
                    capture_output=True)
-    stored = np.load(tmp_path / f"seated-{params.hash}.npy")
+    stored = np.load(tmp_path / f"seated-{params.hash}-{code_digest()}.npy")
     assert stored.tobytes() == y.tobytes()

@@ -23,19 +23,32 @@ SURF_TY = 3
 SURF_LENGTH = 4
 SURF_NX = 5
 SURF_NY = 6
-SURF_COLUMNS = 7
+SURF_START_MARGIN = 7
+SURF_END_MARGIN = 8
+SURF_COLUMNS = 9
 
 
 def surface_table(params: ModelParams) -> np.ndarray:
-    """(4, SURF_COLUMNS): start point, unit tangent, length and outward unit normal of every
-    surface, in :data:`SURFACE_NAMES` order."""
+    """(4, SURF_COLUMNS): start point, unit tangent, length, outward unit normal and the margins
+    (m) by which the surface acts past its start and end, in :data:`SURFACE_NAMES` order.
+
+    An end shared with another surface gets ``cabin.junction_margin``: without it a point just
+    beneath a concave corner is past the end of one surface and before the start of the other."""
+    ends = [getattr(params.cabin, name) for name in SURFACE_NAMES]
     table = np.zeros((len(SURFACE_NAMES), SURF_COLUMNS))
     for k, name in enumerate(SURFACE_NAMES):
-        (ax, ay), (bx, by) = getattr(params.cabin, name)
+        (ax, ay), (bx, by) = ends[k]
         length = float(np.hypot(bx - ax, by - ay))
         if not length > 0.0:
             raise ValueError(f"cabin.{name} has zero length")
         tx, ty = (bx - ax) / length, (by - ay) / length
-        table[k] = (ax, ay, tx, ty, length, -ty, tx)
+
+        def shared(point: tuple[float, float], k: int = k) -> bool:
+            return any(np.allclose(point, end, atol=1e-9) for j, pair in enumerate(ends)
+                       if j != k for end in pair)
+
+        margin = params.cabin.junction_margin
+        table[k] = (ax, ay, tx, ty, length, -ty, tx, margin if shared((ax, ay)) else 0.0,
+                    margin if shared((bx, by)) else 0.0)
     return table
 

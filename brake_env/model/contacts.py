@@ -19,9 +19,11 @@ from brake_env.model.cabin import (
     SEAT_PAN,
     SURF_AX,
     SURF_AY,
+    SURF_END_MARGIN,
     SURF_LENGTH,
     SURF_NX,
     SURF_NY,
+    SURF_START_MARGIN,
     SURF_TX,
     SURF_TY,
     TOEPAN,
@@ -145,7 +147,8 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     if p <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0
     along = dx * tx + dy * ty
-    if along < 0.0 or along > surfaces[k, SURF_LENGTH]:
+    if (along < -surfaces[k, SURF_START_MARGIN]
+            or along > surfaces[k, SURF_LENGTH] + surfaces[k, SURF_END_MARGIN]):
         return 0.0, 0.0, 0.0, 0.0, 0.0
     p_dot = -(vx * nx + vy * ny)
     fn, c_n = normal_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],

@@ -171,14 +171,17 @@ def muscle_state(i, length_mt, length_ce, activation, muscles, const):
 @kernel
 def isometric_ce_length(i, length_mt, activation, muscles, const):
     """CE length (m) at isometric equilibrium (v = 0): a F1(L_CE/L_opt) = F_SEE(L_mt - L_CE)/Fmax,
-    on the taut-SEE side.  Bisection on the monotone residual; returns L_mt - L_slack when the
-    musculotendon is too short for the tendon to be taut at any CE length."""
+    on the taut-SEE side, by bisection.
+
+    When the musculotendon is shorter than the tendon's slack length, no CE length makes the
+    tendon taut and no positive isometric length exists; the CE then starts at the guard length
+    (``ce_guard_length`` optimal lengths), from where it shortens as the dynamics dictate."""
     fmax = muscles[i, MUS_FMAX]
     lopt = muscles[i, MUS_LOPT]
     slack = muscles[i, MUS_SLACK]
     hi = length_mt - slack
     if hi <= 0.0:
-        return length_mt - slack
+        return const[CONST_CE_GUARD] * lopt
     lo = 0.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)

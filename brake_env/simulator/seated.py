@@ -8,6 +8,8 @@ penetration), and settles under gravity with every muscle at the stimulation flo
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import threading
 from pathlib import Path
@@ -16,7 +18,16 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from brake_env.model.body import N_COORDS, kinematics, point_world
-from brake_env.model.cabin import FLOORPAN, SEAT_BACK, SEAT_PAN, TOEPAN
+from brake_env.model.cabin import (
+    FLOORPAN,
+    SEAT_BACK,
+    SEAT_PAN,
+    SURF_AX,
+    SURF_AY,
+    SURF_NX,
+    SURF_NY,
+    TOEPAN,
+)
 from brake_env.model.contacts import SEG_FOOT_L, SEG_FOOT_R, SEG_HAT, SEG_THIGH_L, SEG_THIGH_R
 from brake_env.model.muscles import isometric_ce_length, musculotendon_length
 from brake_env.params import ModelParams
@@ -65,7 +76,8 @@ def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> 
         out = np.empty(len(landmarks))
         for k, (seg, lx, ly, surf) in enumerate(landmarks):
             x, y, _, _ = point_world(seg, lx, ly, buffers[0], buffers[2])
-            sx, sy, _, _, _, nx, ny = surfaces[surf]
+            sx, sy = surfaces[surf, SURF_AX], surfaces[surf, SURF_AY]
+            nx, ny = surfaces[surf, SURF_NX], surfaces[surf, SURF_NY]
             out[k] = -((x - sx) * nx + (y - sy) * ny) - INITIAL_PENETRATION
         return out
 
@@ -95,12 +107,26 @@ def initial_state(params: ModelParams, model: CompiledModel | None = None) -> np
     return y
 
 
+@functools.cache
+def code_digest() -> str:
+    """Digest of the model and simulator source: a cached seated state is only valid for the
+    code that computed it, not just for its parameters."""
+    package = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for folder in ("model", "simulator"):
+        for path in sorted((package / folder).glob("*.py")):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    h.update((package / "params.py").read_bytes())
+    return h.hexdigest()[:12]
+
+
 def _cache_file(params: ModelParams) -> Path | None:
     folder = os.environ.get(CACHE_ENV)
     if folder == "":
         return None
     root = Path(folder) if folder else Path.home() / ".cache" / "brake_env"
-    return root / f"seated-{params.hash}.npy"
+    return root / f"seated-{params.hash}-{code_digest()}.npy"
 
 
 def seated_state(params: ModelParams | None = None) -> np.ndarray:
