@@ -90,7 +90,6 @@ def test_converged_when_tolerances_and_steps_are_halved():
     assert max(change.values()) < 0.01, change
 
 
-@pytest.mark.slow
 def test_agrees_with_scipy_radau_reference():
     params = ModelParams()
     setup = _setup(params, None)
