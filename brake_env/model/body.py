@@ -193,10 +193,9 @@ def com_jacobian(s, segments, phi, omega, j_origin, j_phi, bias_origin, jc):
 
 
 @kernel
-def cholesky_solve(A, b, L, x):
-    """Solve A x = b for a symmetric positive definite A (n <= 9) by Cholesky; L is scratch.
-
-    Returns False when A is not positive definite (the caller flags the state unstable)."""
+def cholesky_factor(A, L):
+    """Lower Cholesky factor of the symmetric positive definite A (reads the lower triangle)
+    into L; L may be A itself.  Returns False when A is not positive definite."""
     n = A.shape[0]
     for i in range(n):
         for j in range(i + 1):
@@ -209,6 +208,13 @@ def cholesky_solve(A, b, L, x):
                 L[i, i] = np.sqrt(acc)
             else:
                 L[i, j] = acc / L[j, j]
+    return True
+
+
+@kernel
+def cholesky_substitute(L, b, x):
+    """Solve L L^T x = b given the Cholesky factor L."""
+    n = L.shape[0]
     for i in range(n):
         acc = b[i]
         for k in range(i):
@@ -219,6 +225,16 @@ def cholesky_solve(A, b, L, x):
         for k in range(i + 1, n):
             acc -= L[k, i] * x[k]
         x[i] = acc / L[i, i]
+
+
+@kernel
+def cholesky_solve(A, b, L, x):
+    """Solve A x = b for a symmetric positive definite A by Cholesky; L is scratch.
+
+    Returns False when A is not positive definite (the caller flags the state unstable)."""
+    if not cholesky_factor(A, L):
+        return False
+    cholesky_substitute(L, b, x)
     return True
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from brake_env._jit import kernel
-from brake_env.model.body import N_COORDS
+from brake_env.model.body import N_COORDS, cholesky_factor, cholesky_substitute
 from brake_env.model.muscles import CONST_ACT_DYNAMICS, MUS_D_ANKLE, MUS_D_HIP, MUS_D_KNEE
 from brake_env.simulator.derivative import (
     D_F_AJ,
@@ -126,18 +126,7 @@ def _factor(M, damping, jac, muscles, h, chol):
         for a in range(3):
             for b in range(a + 1):
                 chol[3 + a, 3 + b] += w * d[a] * d[b]
-    for i in range(n):
-        for j in range(i + 1):
-            acc = chol[i, j]
-            for m in range(j):
-                acc -= chol[i, m] * chol[j, m]
-            if i == j:
-                if not acc > 0.0:
-                    return False
-                chol[i, i] = np.sqrt(acc)
-            else:
-                chol[i, j] = acc / chol[j, j]
-    return True
+    return cholesky_factor(chol, chol)
 
 
 @kernel
@@ -159,16 +148,7 @@ def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
         coef = -gh * k_see * (dr + (r[ILCE + m] - gh * mu * dr) / (1.0 - gh * jac[JAC_DCE + m]))
         for a in range(3):
             rhs_v[3 + a] += coef * d[a]
-    for i in range(N_COORDS):
-        acc = rhs_v[i]
-        for m in range(i):
-            acc -= chol[i, m] * kv[m]
-        kv[i] = acc / chol[i, i]
-    for i in range(N_COORDS - 1, -1, -1):
-        acc = kv[i]
-        for m in range(i + 1, N_COORDS):
-            acc -= chol[m, i] * kv[m]
-        kv[i] = acc / chol[i, i]
+    cholesky_substitute(chol, rhs_v, kv)
     for a in range(N_COORDS):
         k[IQD + a] = kv[a]
         k[a] = r[a] + gh * kv[a]
