@@ -10,6 +10,8 @@ Examples::
     brake-env simulate --stimulation 0.2 0.1 0.1 0.6 0.3 0.3
     brake-env simulate --stimulation 0.2 0.1 0.1 0.6 0.3 0.3 --json --plot trial.png
     brake-env params --out params.json      # edit, then: simulate ... --params params.json
+    brake-env study --n 10000 --seed 0 --out study     # resumable; then:
+    brake-env report study
 """
 
 from __future__ import annotations
@@ -343,6 +345,130 @@ register_command("simulate", "simulate one braking trial and the crash", _add_si
                  _run_simulate)
 register_command("params", "print or write the model parameters as JSON (with their hash)",
                  _add_params_arguments, _run_params)
+
+
+# ---------------------------------------------------------------------------------------------
+# study and report (the random-activation baseline, agents.baseline / agents.report)
+# ---------------------------------------------------------------------------------------------
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text} is not a positive integer")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text} is negative")
+    return value
+
+
+def _add_study_arguments(p: argparse.ArgumentParser) -> None:
+    from agents.baseline import DEFAULT_CHUNK_SIZE
+
+    p.add_argument("--n", type=_positive_int, default=10_000,
+                   help="number of random stimulation sets (default: 10000)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0,
+                   help="seed of numpy.random.default_rng for the stimulation sets (default: 0)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="study directory (created; an existing study there is resumed)")
+    p.add_argument("--pulse", metavar="FILE",
+                   help="crash pulse: CSV of time (s), acceleration, or an NHTSA EV5 header "
+                        "(default: 61.5 km/h, 100 ms half-sine)")
+    p.add_argument("--pulse-units", choices=("g", "m/s^2"), default="g",
+                   help="acceleration units of a CSV pulse (default: g)")
+    p.add_argument("--params", metavar="PARAMS.json",
+                   help="model parameters (as written by 'brake-env params --out')")
+    p.add_argument("--chunk-size", type=_positive_int, default=DEFAULT_CHUNK_SIZE, metavar="K",
+                   help=f"trials per chunk, the unit of resumption (default: "
+                        f"{DEFAULT_CHUNK_SIZE})")
+    p.add_argument("--workers", type=_positive_int, metavar="W",
+                   help="simulation threads (default: all cores; with --scheduler: 1 per task)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the chunks on a dask.distributed scheduler, e.g. tcp://host:8786")
+    p.add_argument("--max-chunks", type=_nonnegative_int, metavar="M",
+                   help="stop after simulating M chunks (run again to continue)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _run_study(args: argparse.Namespace) -> int:
+    params = load_params_file(args.params)
+    pulse = load_pulse_file(args.pulse, args.pulse_units)
+    from agents.baseline import StudyError, run_study
+
+    try:
+        summary = run_study(args.out, n=args.n, seed=args.seed, params=params, pulse=pulse,
+                            chunk_size=args.chunk_size, workers=args.workers,
+                            scheduler=args.scheduler, progress=not args.no_progress,
+                            max_chunks=args.max_chunks)
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot write the study directory {args.out}: {_reason(exc)}") from None
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; finished chunks are kept in {args.out}: run the same "
+              "command again to resume", file=sys.stderr)
+        return 130
+    print(format_study_summary(summary))
+    return EXIT_OK
+
+
+def format_study_summary(s: Any) -> str:
+    """A few readable lines about a :class:`~agents.baseline.StudySummary`."""
+    c = s.counts
+    lines = []
+    if s.complete:
+        lines.append(f"wrote {s.trials_path} and {s.study_path}")
+    else:
+        lines.append(f"study in {s.out_dir} is incomplete: {s.chunks_done} of {s.n_chunks} "
+                     "chunks done; run the same command again to continue")
+    lines.append(f"trials {c['total']} of {s.n}: accepted {c['accepted']}, rejected "
+                 f"{c['rejected']} (pedal force {c['rejected_pedal_force']}, heel distance "
+                 f"{c['rejected_heel_distance']}, HAT COM height {c['rejected_hat_com_height']}, "
+                 f"unstable {c['rejected_unstable']}); crashed {c['crashed']}, unstable "
+                 f"{c['unstable']}")
+    rate = "n/a" if s.trials_per_second is None else f"{s.trials_per_second:.1f}"
+    frac = "n/a" if s.simulation_fraction is None else f"{100 * s.simulation_fraction:.1f} %"
+    lines.append(f"this run: {s.chunks_computed} chunks simulated, {s.chunks_reused} reused"
+                 + (f", {s.chunks_recomputed} damaged and recomputed" if s.chunks_recomputed
+                    else "")
+                 + f"; wall time {s.wall_time_s:.1f} s, {rate} trials/s, {frac} in simulation")
+    if s.total_wall_time_s > s.wall_time_s + 1e-9:
+        lines.append(f"all runs: wall time {s.total_wall_time_s:.1f} s")
+    return "\n".join(lines)
+
+
+def _add_report_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("study_dir", metavar="DIR", help="a finished 'brake-env study' directory")
+
+
+def _run_report(args: argparse.Namespace) -> int:
+    from agents.baseline import StudyError
+    from agents.report import write_report
+
+    try:
+        path = write_report(args.study_dir)
+    except StudyError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot write the report in {args.study_dir}: {_reason(exc)}") from None
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+register_command("study", "run (or resume) the random-activation baseline study (SPEC section 8)",
+                 _add_study_arguments, _run_study)
+register_command("report", "write report.md, CSVs and figures of a finished study",
+                 _add_report_arguments, _run_report)
 
 
 # ---------------------------------------------------------------------------------------------

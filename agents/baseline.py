@@ -1,0 +1,746 @@
+"""Random-activation baseline study (SPEC section 8): the publication's own method at full scale.
+
+N stimulation sets are drawn once from ``numpy.random.default_rng(seed)`` as one (N, 6) matrix,
+uniform on [0, 1), so chunking, resuming or the number of workers can never change them.  Every
+set gets the braking trial; the accepted ones (SPEC section 7) also get the crash.  The sets are
+simulated in chunks of ``chunk_size`` rows; each finished chunk is written atomically to
+``DIR/chunks/chunk-NNNNN.parquet``, so a study killed at any point continues where it stopped when
+it is run again with the same arguments, and ends with exactly the same ``DIR/trials.parquet`` as
+an uninterrupted run::
+
+    from agents.baseline import run_study
+    summary = run_study("study", n=10_000, seed=0)     # both cores, progress bar on stderr
+    summary.counts["accepted"], summary.trials_per_second
+
+Layout of ``DIR``:
+
+``manifest.json``
+    The arguments that define the study (n, seed, chunk size, parameter record and hash, pulse and
+    its key, brake_env version) and their fingerprint.  A second run on the same directory with
+    different arguments is refused (:class:`StudyError`, naming the differences).
+``chunks/chunk-NNNNN.parquet``
+    One per finished chunk, stamped with the study fingerprint and chunk index; a chunk that is
+    unreadable, truncated, fails its page checksums or does not match the study is recomputed.
+``runs.json``
+    One entry per run (wall time up to its last finished chunk, chunks and trials simulated, time
+    inside :func:`brake_env.simulate_trials`), updated after every chunk.
+``trials.parquet``
+    The complete table, one row per set in order: index and ``trial`` column 0..N-1, then the
+    columns of :func:`brake_env.simulator.trial.trial_columns`.  Written with fixed pyarrow
+    settings and no timestamps: the same arguments give the same bytes.
+``study.json``
+    Parameter record and hash, pulse, seed, counts, versions and timing (this run and in total).
+
+With ``scheduler`` (a dask.distributed scheduler address or ``Client``) the same chunks are
+simulated as tasks on a Dask cluster; the client writes them as they complete.  The results are
+bitwise identical to a local run (SPEC section 9).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from brake_env.model.pulse import CrashPulse, half_sine_pulse
+from brake_env.params import MUSCLE_NAMES, ModelParams
+from brake_env.simulator.trial import (
+    REJECTION_REASONS,
+    STIMULATION_COLUMNS,
+    pulse_key,
+    simulate_trials,
+    trial_columns,
+)
+
+__all__ = [
+    "DEFAULT_CHUNK_SIZE",
+    "STUDY_FORMAT",
+    "StudyError",
+    "StudySummary",
+    "draw_stimulations",
+    "read_trials",
+    "run_study",
+    "study_columns",
+]
+
+STUDY_FORMAT = "brake-env-study/1"
+"""Version of the directory layout; part of the study fingerprint."""
+
+DEFAULT_CHUNK_SIZE = 200
+"""Trials per chunk: about 3 s of work on two cores, 50 chunks for the full study."""
+
+MANIFEST = "manifest.json"
+RUNS = "runs.json"
+TRIALS = "trials.parquet"
+STUDY = "study.json"
+CHUNK_DIR = "chunks"
+LOCK = ".lock"
+_CHUNK_META_KEY = b"brake_env.study_chunk"
+
+# Fixed writer settings: together with a fixed library version they make the bytes of a table a
+# function of its contents alone (pyarrow writes no timestamp).
+_PARQUET_OPTIONS: dict[str, Any] = {
+    "version": "2.6",
+    "compression": "zstd",
+    "compression_level": 3,
+    "use_dictionary": True,
+    "write_statistics": True,
+    "data_page_version": "1.0",
+    "row_group_size": 1 << 20,
+    "write_page_checksum": True,
+}
+
+DASK_CONNECT_TIMEOUT = "20s"
+"""How long to wait for a Dask scheduler before giving up."""
+
+STIMULATION_GENERATOR = "numpy.random.default_rng(seed).uniform(0.0, 1.0, size=(n, 6))"
+
+
+class StudyError(ValueError):
+    """Bad study arguments or a study directory that cannot be used (e.g. other arguments)."""
+
+
+def draw_stimulations(n: int, seed: int) -> np.ndarray:
+    """The study's (n, 6) stimulation matrix, glutei ... soleus, uniform on [0, 1).
+
+    Drawn in one call, so row i depends on (seed, i) only: the first rows of a larger study are
+    those of a smaller one with the same seed.
+    """
+    return np.random.default_rng(seed).uniform(0.0, 1.0, size=(n, len(MUSCLE_NAMES)))
+
+
+def study_columns() -> list[str]:
+    """Columns of ``trials.parquet``: ``trial`` then :func:`trial_columns`."""
+    return ["trial", *trial_columns()]
+
+
+def read_trials(study_dir: str | os.PathLike[str]) -> pd.DataFrame:
+    """``DIR/trials.parquet`` as a DataFrame (index = trial id)."""
+    path = Path(study_dir) / TRIALS
+    if not path.is_file():
+        raise StudyError(f"{study_dir} has no {TRIALS}: run 'brake-env study' to make it (an "
+                         "interrupted study is completed by running it again)")
+    return pd.read_parquet(path)
+
+
+@dataclass
+class StudySummary:
+    """What :func:`run_study` did.  For a complete study the same numbers are in ``study.json``.
+
+    ``complete`` is False when the run stopped early (``max_chunks``); ``trials_path`` and
+    ``study_path`` are then None and ``counts`` covers the finished chunks only.
+    Times are in s; ``wall_time_s``, ``simulation_time_s``, ``simulation_fraction`` and
+    ``trials_per_second`` describe this run, the ``total_*`` fields every run of the study.
+    """
+
+    out_dir: Path
+    complete: bool
+    n: int
+    seed: int
+    chunk_size: int
+    n_chunks: int
+    chunks_done: int
+    chunks_computed: int
+    chunks_reused: int
+    chunks_recomputed: int
+    trials_simulated: int
+    counts: dict[str, int]
+    wall_time_s: float
+    simulation_time_s: float
+    simulation_fraction: float | None
+    trials_per_second: float | None
+    total_wall_time_s: float
+    total_simulation_time_s: float
+    total_trials_per_second: float | None
+    params_hash: str
+    pulse_key: str
+    mode: str
+    trials_path: Path | None = None
+    study_path: Path | None = None
+    trials_sha256: str | None = None
+    record: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        for key in ("out_dir", "trials_path", "study_path"):
+            out[key] = None if out[key] is None else str(out[key])
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# small helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def _now() -> str:
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _json_text(obj: Any) -> str:
+    return json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def _atomic_write_json(path: Path, obj: Any) -> None:
+    _atomic_write_bytes(path, _json_text(obj).encode("utf-8"))
+
+
+def _table_bytes(table: pa.Table) -> bytes:
+    sink = io.BytesIO()
+    pq.write_table(table, sink, **_PARQUET_OPTIONS)
+    return sink.getvalue()
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    import numba
+
+    import brake_env
+
+    return {
+        "brake_env": brake_env.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "pandas": pd.__version__,
+        "pyarrow": pa.__version__,
+    }
+
+
+def _pulse_record(pulse: CrashPulse) -> dict[str, Any]:
+    return {
+        "key": pulse_key(pulse),
+        "name": pulse.name,
+        "delta_v_km_h": pulse.delta_v * 3.6,
+        "duration_s": pulse.duration,
+        "peak_deceleration_g": pulse.peak_deceleration_g,
+        "source": dict(pulse.source),
+    }
+
+
+@contextlib.contextmanager
+def _lock(out_dir: Path) -> Iterator[None]:
+    """Exclusive lock on the study directory, so two runs cannot write the same chunks."""
+    import fcntl
+
+    fh = open(out_dir / LOCK, "a+")  # noqa: SIM115 - held for the duration of the run
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StudyError(f"another 'brake-env study' run is using {out_dir}") from None
+        yield
+    finally:
+        fh.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# manifest: the arguments that define a study
+# ---------------------------------------------------------------------------------------------
+
+
+def _identity(n: int, seed: int, chunk_size: int, params: ModelParams,
+              pulse: CrashPulse) -> dict[str, Any]:
+    import brake_env
+
+    return {
+        "format": STUDY_FORMAT,
+        "n": n,
+        "seed": seed,
+        "chunk_size": chunk_size,
+        "params_hash": params.hash,
+        "pulse_key": pulse_key(pulse),
+        "brake_env_version": brake_env.__version__,
+    }
+
+
+def _fingerprint(identity: dict[str, Any]) -> str:
+    canonical = json.dumps(identity, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+_IDENTITY_LABELS = {
+    "format": "study directory format",
+    "n": "n (number of stimulation sets)",
+    "seed": "seed",
+    "chunk_size": "chunk size",
+    "params_hash": "model parameters (params hash)",
+    "pulse_key": "crash pulse (pulse key)",
+    "brake_env_version": "brake_env version",
+}
+
+
+def _check_manifest(out_dir: Path, identity: dict[str, Any]) -> dict[str, Any] | None:
+    """The stored manifest if it matches ``identity``; None for a new directory."""
+    path = out_dir / MANIFEST
+    if not path.exists():
+        leftovers = [name for name in (CHUNK_DIR, TRIALS, STUDY) if (out_dir / name).exists()]
+        if leftovers:
+            raise StudyError(f"{out_dir} holds {', '.join(leftovers)} but no {MANIFEST}: it is "
+                             "not a study directory this program can resume; use another --out "
+                             "directory")
+        return None
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+        stored = manifest["arguments"]
+        if not isinstance(stored, dict):
+            raise TypeError("'arguments' is not an object")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise StudyError(f"{path} is unreadable or damaged ({exc}); delete {out_dir} to start "
+                         "the study afresh") from None
+    diffs = []
+    for key, label in _IDENTITY_LABELS.items():
+        if stored.get(key) != identity[key]:
+            diffs.append(f"{label}: {stored.get(key)!r} in the directory, {identity[key]!r} "
+                         "requested")
+    if diffs:
+        raise StudyError(f"{out_dir} already holds a study with different arguments ("
+                         + "; ".join(diffs) + "). Run it with its own arguments to resume it, "
+                         "or use another --out directory")
+    return manifest
+
+
+# ---------------------------------------------------------------------------------------------
+# chunks
+# ---------------------------------------------------------------------------------------------
+
+
+def _chunk_path(out_dir: Path, k: int) -> Path:
+    return out_dir / CHUNK_DIR / f"chunk-{k:05d}.parquet"
+
+
+def _chunk_bounds(k: int, n: int, chunk_size: int) -> tuple[int, int]:
+    return k * chunk_size, min(n, (k + 1) * chunk_size)
+
+
+def _chunk_frame(frame: pd.DataFrame, start: int) -> pd.DataFrame:
+    frame = frame.reset_index(drop=True)
+    frame.insert(0, "trial", np.arange(start, start + len(frame), dtype=np.int64))
+    return frame[study_columns()]
+
+
+def _write_chunk(path: Path, frame: pd.DataFrame, fingerprint: str, k: int, start: int,
+                 stop: int) -> None:
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    stamp = json.dumps({"fingerprint": fingerprint, "chunk": k, "start": start, "stop": stop})
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}),
+                                           _CHUNK_META_KEY: stamp.encode()})
+    _atomic_write_bytes(path, _table_bytes(table))
+
+
+def _read_chunk(path: Path, fingerprint: str, k: int, start: int, stop: int,
+                stimulations: np.ndarray) -> pd.DataFrame | None:
+    """The chunk's rows if the file is a complete, intact chunk k of this study, else None."""
+    try:
+        table = pq.read_table(path, page_checksum_verification=True)
+        stamp = json.loads((table.schema.metadata or {})[_CHUNK_META_KEY])
+        frame = table.to_pandas()
+    except Exception:  # noqa: BLE001 - any failure to read means: recompute it
+        return None
+    if stamp != {"fingerprint": fingerprint, "chunk": k, "start": start, "stop": stop}:
+        return None
+    if list(frame.columns) != study_columns() or len(frame) != stop - start:
+        return None
+    if not np.array_equal(frame["trial"].to_numpy(), np.arange(start, stop)):
+        return None
+    u = frame[list(STIMULATION_COLUMNS)].to_numpy(dtype=np.float64)
+    if not np.array_equal(u, stimulations[start:stop]):
+        return None
+    return frame
+
+
+def _simulate_chunk_task(stimulations: np.ndarray, params_json: str, params_hash: str,
+                         pulse_dict: dict[str, Any], key: str,
+                         workers: int) -> tuple[pd.DataFrame, float]:
+    """Dask task: simulate one chunk on a worker; returns the frame and the seconds it took."""
+    params = ModelParams.from_json(params_json)
+    pulse = CrashPulse.from_dict(pulse_dict)
+    if params.hash != params_hash or pulse_key(pulse) != key:
+        raise RuntimeError("the worker rebuilt different parameters or pulse (params hash "
+                           f"{params.hash} vs {params_hash}, pulse key {pulse_key(pulse)} vs "
+                           f"{key}): mismatched brake_env versions on the cluster?")
+    t0 = time.perf_counter()
+    frame = simulate_trials(stimulations, params, pulse, workers=workers, crash="accepted")
+    return frame, time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------------------------------------
+# counts and the final table
+# ---------------------------------------------------------------------------------------------
+
+
+def count_trials(frame: pd.DataFrame) -> dict[str, int]:
+    """Counts of a trial table: total, accepted, rejected (any and per criterion), crashed,
+    unstable (braking / crash)."""
+    status = frame["status"].astype(str)
+    counts = {
+        "total": len(frame),
+        "accepted": int(frame["accepted"].sum()),
+        "rejected": int((~frame["accepted"].astype(bool)).sum()),
+    }
+    for reason in REJECTION_REASONS:
+        counts[f"rejected_{reason}"] = int(frame[f"rejected_{reason}"].sum())
+    counts["crashed"] = int(frame["crashed"].sum())
+    counts["unstable"] = int(frame["unstable"].sum())
+    counts["unstable_braking"] = int(status.str.startswith("braking").sum())
+    counts["unstable_crash"] = int(status.str.startswith("crash").sum())
+    return counts
+
+
+def _assemble(out_dir: Path, n_chunks: int) -> Path:
+    """Concatenate the chunk files in order into trials.parquet (deterministic bytes)."""
+    frames = [pq.read_table(_chunk_path(out_dir, k)).to_pandas() for k in range(n_chunks)]
+    frame = pd.concat(frames, ignore_index=True)
+    frame.index = pd.RangeIndex(len(frame))
+    table = pa.Table.from_pandas(frame, preserve_index=None)
+    path = out_dir / TRIALS
+    _atomic_write_bytes(path, _table_bytes(table))
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# the study
+# ---------------------------------------------------------------------------------------------
+
+
+def _validate_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise StudyError(f"{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise StudyError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def run_study(out_dir: str | os.PathLike[str], n: int = 10_000, seed: int = 0,
+              params: ModelParams | None = None, pulse: CrashPulse | None = None,
+              chunk_size: int = DEFAULT_CHUNK_SIZE, workers: int | None = None,
+              scheduler: Any = None, progress: bool = True,
+              max_chunks: int | None = None,
+              on_chunk: Callable[[int], None] | None = None) -> StudySummary:
+    """Run (or resume) the random-activation study in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : study directory (created if needed).  If it already holds a study, the arguments
+        must be the same: the finished chunks are kept and only the missing ones simulated.
+    n : number of stimulation sets.
+    seed : seed of :func:`draw_stimulations`.
+    params, pulse : model parameters and crash pulse (defaults: SPEC.md, the half-sine).
+    chunk_size : trials per chunk (the unit of work, of resumption and of Dask tasks).
+    workers : threads of :func:`brake_env.simulate_trials` (default: all cores locally, 1 per
+        Dask task).  Not part of the study's identity: results do not depend on it.
+    scheduler : a dask.distributed scheduler address (``"tcp://host:8786"``) or ``Client``;
+        None runs locally.
+    progress : show a tqdm progress bar on stderr.
+    max_chunks : stop after simulating this many chunks (for tests and time-boxed runs); the
+        study is then incomplete (``complete`` False) and is finished by running it again.
+    on_chunk : called with the chunk index after each chunk file is written.
+
+    Returns
+    -------
+    StudySummary
+
+    Raises
+    ------
+    StudyError (a ValueError)
+        Bad arguments, a directory holding a study with other arguments (the message names them),
+        a damaged manifest, or another run using the directory.
+    """
+    t_start = time.perf_counter()
+    n = _validate_int("n", n, 1)
+    seed = _validate_int("seed", seed, 0)
+    chunk_size = _validate_int("chunk_size", chunk_size, 1)
+    if workers is not None:
+        workers = _validate_int("workers", workers, 1)
+    if max_chunks is not None:
+        max_chunks = _validate_int("max_chunks", max_chunks, 0)
+    params = ModelParams() if params is None else params
+    pulse = half_sine_pulse() if pulse is None else pulse
+    if not isinstance(params, ModelParams):
+        raise StudyError(f"params must be a ModelParams, got {type(params).__name__}")
+    if not isinstance(pulse, CrashPulse):
+        raise StudyError(f"pulse must be a CrashPulse, got {type(pulse).__name__}")
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"{out} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    identity = _identity(n, seed, chunk_size, params, pulse)
+    fingerprint = _fingerprint(identity)
+    n_chunks = math.ceil(n / chunk_size)
+
+    with _lock(out):
+        manifest = _check_manifest(out, identity)
+        if manifest is None:
+            manifest = {
+                "arguments": identity,
+                "fingerprint": fingerprint,
+                "n_chunks": n_chunks,
+                "stimulation": {"generator": STIMULATION_GENERATOR,
+                                "columns": list(STIMULATION_COLUMNS)},
+                "crash": "accepted",
+                "created_utc": _now(),
+                "params": params.to_dict(),
+                "pulse": {**_pulse_record(pulse), "samples": pulse.to_dict()},
+            }
+            _atomic_write_json(out / MANIFEST, manifest)
+        (out / CHUNK_DIR).mkdir(exist_ok=True)
+        for stale in (out / CHUNK_DIR).glob(".chunk-*.tmp-*"):
+            stale.unlink(missing_ok=True)
+        return _run(out, identity, fingerprint, n_chunks, params, pulse, workers, scheduler,
+                    progress, max_chunks, on_chunk, t_start)
+
+
+def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
+         params: ModelParams, pulse: CrashPulse, workers: int | None, scheduler: Any,
+         progress: bool, max_chunks: int | None, on_chunk: Callable[[int], None] | None,
+         t_start: float) -> StudySummary:
+    n, seed, chunk_size = identity["n"], identity["seed"], identity["chunk_size"]
+    stimulations = draw_stimulations(n, seed)
+    mode = "local" if scheduler is None else "dask"
+
+    # Which chunks are already done (intact and belonging to this study)?
+    done: dict[int, pd.DataFrame] = {}
+    recomputed = 0
+    for k in range(n_chunks):
+        path = _chunk_path(out, k)
+        if path.exists():
+            frame = _read_chunk(path, fingerprint, k, *_chunk_bounds(k, n, chunk_size),
+                                stimulations)
+            if frame is None:
+                recomputed += 1
+                path.unlink()
+            else:
+                done[k] = frame
+    todo = [k for k in range(n_chunks) if k not in done]
+    reused = len(done)
+    if todo:
+        # An incomplete directory must never look complete.
+        for name in (TRIALS, STUDY):
+            (out / name).unlink(missing_ok=True)
+    if max_chunks is not None:
+        todo = todo[:max_chunks]
+
+    runs_path = out / RUNS
+    try:
+        runs = json.loads(runs_path.read_text(encoding="utf-8")) if runs_path.exists() else []
+        if not isinstance(runs, list):
+            runs = []
+    except (OSError, ValueError):
+        runs = []
+    run_entry: dict[str, Any] = {
+        "started_utc": _now(), "mode": mode, "workers": workers, "wall_time_s": 0.0,
+        "simulation_time_s": 0.0, "chunks_computed": 0, "trials_simulated": 0,
+        "chunks_reused": reused, "chunks_recomputed": recomputed, "finished": False,
+    }
+    runs.append(run_entry)
+
+    def record(k: int, frame: pd.DataFrame, sim_seconds: float) -> None:
+        start, stop = _chunk_bounds(k, n, chunk_size)
+        chunk = _chunk_frame(frame, start)
+        _write_chunk(_chunk_path(out, k), chunk, fingerprint, k, start, stop)
+        done[k] = chunk
+        run_entry["simulation_time_s"] += sim_seconds
+        run_entry["chunks_computed"] += 1
+        run_entry["trials_simulated"] += stop - start
+        run_entry["wall_time_s"] = time.perf_counter() - t_start
+        _atomic_write_json(runs_path, runs)
+        if on_chunk is not None:
+            on_chunk(k)
+
+    from tqdm.auto import tqdm
+
+    done_trials = sum(len(f) for f in done.values())
+    with tqdm(total=n, initial=done_trials, unit="trial", desc="study", file=sys.stderr,
+              disable=not progress, dynamic_ncols=True, smoothing=0.1) as bar:
+        if todo and scheduler is None:
+            for k in todo:
+                start, stop = _chunk_bounds(k, n, chunk_size)
+                t0 = time.perf_counter()
+                frame = simulate_trials(stimulations[start:stop], params, pulse, workers=workers,
+                                        crash="accepted")
+                record(k, frame, time.perf_counter() - t0)
+                bar.update(stop - start)
+        elif todo:
+            _run_dask(scheduler, todo, stimulations, n, chunk_size, params, pulse, fingerprint,
+                      workers, record, bar, run_entry)
+
+    complete = len(done) == n_chunks
+    run_entry["finished"] = complete
+    trials_path = study_path = None
+    sha = None
+    record_json: dict[str, Any] = {}
+    if complete:
+        trials_path = _assemble(out, n_chunks)
+        sha = _sha256(trials_path)
+    wall = time.perf_counter() - t_start
+    run_entry["wall_time_s"] = wall
+    _atomic_write_json(runs_path, runs)
+
+    frames = [done[k] for k in sorted(done)]
+    counts = count_trials(pd.concat(frames, ignore_index=True)) if frames else \
+        count_trials(pd.DataFrame(columns=study_columns()))
+    sim = run_entry["simulation_time_s"]
+    total_wall = sum(float(r.get("wall_time_s", 0.0)) for r in runs)
+    total_sim = sum(float(r.get("simulation_time_s", 0.0)) for r in runs)
+    simulated = run_entry["trials_simulated"]
+    slots = run_entry.get("slots", 1)
+    summary = StudySummary(
+        out_dir=out, complete=complete, n=n, seed=seed, chunk_size=chunk_size,
+        n_chunks=n_chunks, chunks_done=len(done), chunks_computed=run_entry["chunks_computed"],
+        chunks_reused=reused, chunks_recomputed=recomputed, trials_simulated=simulated,
+        counts=counts, wall_time_s=wall, simulation_time_s=sim,
+        simulation_fraction=(sim / (wall * slots)) if simulated else None,
+        trials_per_second=(simulated / wall) if simulated else None,
+        total_wall_time_s=total_wall, total_simulation_time_s=total_sim,
+        total_trials_per_second=(counts["total"] / total_wall) if complete and total_wall > 0
+        else None,
+        params_hash=params.hash, pulse_key=pulse_key(pulse), mode=mode,
+        trials_path=trials_path, trials_sha256=sha,
+    )
+    if complete:
+        record_json = _study_record(summary, identity, fingerprint, params, pulse, runs,
+                                    run_entry)
+        study_path = out / STUDY
+        _atomic_write_json(study_path, record_json)
+        summary.study_path = study_path
+        summary.record = record_json
+    return summary
+
+
+def _study_record(s: StudySummary, identity: dict[str, Any], fingerprint: str,
+                  params: ModelParams, pulse: CrashPulse, runs: list[dict[str, Any]],
+                  run_entry: dict[str, Any]) -> dict[str, Any]:
+    versions = _versions()
+    if s.mode == "dask":
+        import dask
+        import distributed
+
+        versions["dask"] = dask.__version__
+        versions["distributed"] = distributed.__version__
+    return {
+        "format": STUDY_FORMAT,
+        "fingerprint": fingerprint,
+        "n": s.n,
+        "seed": s.seed,
+        "chunk_size": s.chunk_size,
+        "n_chunks": s.n_chunks,
+        "stimulation": {"generator": STIMULATION_GENERATOR,
+                        "columns": list(STIMULATION_COLUMNS)},
+        "crash": "accepted",
+        "acceptance": {
+            "max_pedal_force_N": params.protocol.max_pedal_force,
+            "max_heel_distance_m": params.protocol.max_heel_distance,
+            "max_hat_com_height_m": params.protocol.max_hat_com_height,
+        },
+        "counts": s.counts,
+        "files": {"trials": TRIALS, "trials_sha256": s.trials_sha256,
+                  "columns": study_columns()},
+        "timing": {
+            "mode": s.mode,
+            "workers": run_entry.get("workers"),
+            "slots": run_entry.get("slots", 1),
+            "wall_time_s": s.wall_time_s,
+            "simulation_time_s": s.simulation_time_s,
+            "simulation_fraction": s.simulation_fraction,
+            "trials_simulated": s.trials_simulated,
+            "trials_per_second": s.trials_per_second,
+            "chunks_computed": s.chunks_computed,
+            "chunks_reused": s.chunks_reused,
+            "chunks_recomputed": s.chunks_recomputed,
+            "runs": len(runs),
+            "total_wall_time_s": s.total_wall_time_s,
+            "total_simulation_time_s": s.total_simulation_time_s,
+            "total_trials_per_second": s.total_trials_per_second,
+            "note": "wall_time_s, simulation_* and trials_per_second describe this run; total_* "
+                    "add every run of this directory (runs.json), each up to its last finished "
+                    "chunk. simulation_fraction = time inside simulate_trials / wall time (with "
+                    "Dask: summed task time / (wall time x worker threads)).",
+        },
+        "versions": versions,
+        "params_hash": s.params_hash,
+        "pulse": _pulse_record(pulse),
+        "params": params.to_dict(),
+        "pulse_samples": pulse.to_dict(),
+    }
+
+
+def _run_dask(scheduler: Any, todo: list[int], stimulations: np.ndarray, n: int,
+              chunk_size: int, params: ModelParams, pulse: CrashPulse, fingerprint: str,
+              workers: int | None, record: Callable[[int, pd.DataFrame, float], None],
+              bar: Any, run_entry: dict[str, Any]) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise StudyError("--scheduler needs dask.distributed, which is not installed: "
+                         "pip install 'brake-env[dask]'") from None
+    own_client = not isinstance(scheduler, Client)
+    if own_client:
+        try:
+            client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise StudyError(f"cannot connect to the Dask scheduler {scheduler!r}: "
+                             f"{exc}") from None
+    else:
+        client = scheduler
+    try:
+        threads = client.nthreads()
+        run_entry["slots"] = max(1, sum(threads.values())) if threads else 1
+        task_workers = workers or 1
+        params_json = params.to_json()
+        pulse_dict = pulse.to_dict()
+        [params_f, pulse_f] = client.scatter([params_json, pulse_dict], broadcast=True)
+        futures = {}
+        for k in todo:
+            start, stop = _chunk_bounds(k, n, chunk_size)
+            fut = client.submit(_simulate_chunk_task, stimulations[start:stop], params_f,
+                                params.hash, pulse_f, pulse_key(pulse), task_workers,
+                                key=f"brake-env-study-{fingerprint}-chunk-{k:05d}", pure=False)
+            futures[fut.key] = (k, fut)
+        with client.as_current():
+            for fut in as_completed([f for _, f in futures.values()]):
+                k, _ = futures[fut.key]
+                frame, seconds = fut.result()
+                record(k, frame, seconds)
+                start, stop = _chunk_bounds(k, n, chunk_size)
+                bar.update(stop - start)
+                fut.release()
+    finally:
+        if own_client:
+            client.close()

@@ -1,0 +1,563 @@
+"""Report of a random-activation study (SPEC section 8): tables, the Eq. 2 fit and figures.
+
+:func:`write_report` reads ``DIR/trials.parquet`` and ``DIR/study.json`` (as written by
+:func:`agents.baseline.run_study`) and writes::
+
+    DIR/report.md                 readable summary (markdown tables, figure links)
+    DIR/tables/acceptance.csv     counts per acceptance criterion
+    DIR/tables/pre_impact.csv     mean and SD of the pre-impact variables (accepted trials)
+    DIR/tables/peak_forces.csv    mean and SD of the peaks (crashed, stable trials) with the fit
+                                  statistics of our Eq. 2 fit and of the published map
+    DIR/tables/coefficients.csv   our coefficients and standard errors beside Table 4's
+    DIR/tables/injury.csv         dorsiflexion > 45 deg, forces beyond the references, Kuppa risk
+    DIR/tables/peak_times.csv     when the peaks occur after impact
+    DIR/risk_map_fit.json         our fitted risk map (agents.regression.RiskMap.to_dict())
+    DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality
+
+Standard deviations are sample SDs (ddof = 1).  Means of forces are over the crashed, stable trials
+with finite peaks, which are exactly the accepted trials whose crash could be integrated.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from agents.baseline import STUDY, StudyError, read_trials
+from agents.regression import (
+    CALCANEAL_FRACTURE_THRESHOLD_N,
+    COEFFICIENT_NAMES,
+    DOMAIN,
+    DORSIFLEXION_INJURY_DEG,
+    OUTPUTS,
+    PAPER_SOURCE,
+    RiskMap,
+    ankle_injury_probability,
+    fit,
+    paper_risk_map,
+)
+
+__all__ = [
+    "PEAK_VARIABLES",
+    "PRE_IMPACT_VARIABLES",
+    "acceptance_table",
+    "coefficient_comparison",
+    "injury_table",
+    "peak_force_table",
+    "peak_time_table",
+    "pre_impact_table",
+    "write_report",
+]
+
+PRE_IMPACT_VARIABLES = (
+    ("pedal_force", "BF, brake pedal force", "N"),
+    ("heel_distance", "HD, heel distance to the toepan", "m"),
+    ("hip_angle", "hip angle (flexion +)", "deg"),
+    ("knee_angle", "KA, knee angle (flexion -)", "deg"),
+    ("ankle_angle", "ankle angle (plantarflexion -)", "deg"),
+    ("hat_com_height", "HAT COM height above the seat bight", "m"),
+)
+PEAK_VARIABLES = (
+    ("F_RF", "rearfoot force", "N"),
+    ("F_AT", "Achilles tendon force", "N"),
+    ("F_CF", "calcaneal force", "N"),
+    ("F_AJ", "ankle joint force", "N"),
+    ("peak_dorsiflexion", "peak ankle dorsiflexion", "deg"),
+)
+TERMS = {
+    "a0": "1", "b1": "BF", "b2": "HD", "b3": "KA", "c12": "BF HD", "c13": "BF KA",
+    "c23": "HD KA", "c11": "BF^2", "c22": "HD^2", "c33": "KA^2",
+}
+KUPPA_50_PERCENT_N = 4572.0 / 0.670
+EARLY_PEAK_S = 0.060
+"""The publication's peaks occurred within 60 ms of impact (SPEC section 7)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# row selections
+# ---------------------------------------------------------------------------------------------
+
+
+def accepted_trials(trials: pd.DataFrame) -> pd.DataFrame:
+    return trials.loc[trials["accepted"].eq(True)]
+
+
+def crashed_trials(trials: pd.DataFrame) -> pd.DataFrame:
+    """Crashed, stable trials with finite peak forces (the population of the force tables)."""
+    keep = trials["crashed"].eq(True) & trials["unstable"].eq(False)
+    out = trials.loc[keep]
+    return out.loc[np.isfinite(out[list(OUTPUTS)].to_numpy(dtype=float)).all(axis=1)]
+
+
+# ---------------------------------------------------------------------------------------------
+# tables
+# ---------------------------------------------------------------------------------------------
+
+
+def acceptance_table(trials: pd.DataFrame, protocol: dict[str, float] | None = None
+                     ) -> pd.DataFrame:
+    """Counts per acceptance criterion (a trial can fail more than one)."""
+    p = {"max_pedal_force_N": 1200.0, "max_heel_distance_m": 0.30,
+         "max_hat_com_height_m": 0.60, **(protocol or {})}
+    n = len(trials)
+    status = trials["status"].astype(str)
+    rows = [
+        ("total", "all stimulation sets", n),
+        ("accepted", "accepted (every criterion met)", int(trials["accepted"].sum())),
+        ("rejected", "rejected (any criterion)", int((~trials["accepted"].astype(bool)).sum())),
+        ("rejected_pedal_force", f"BF outside [0, {p['max_pedal_force_N']:g}] N",
+         int(trials["rejected_pedal_force"].sum())),
+        ("rejected_heel_distance", f"HD outside [0, {p['max_heel_distance_m']:g}] m",
+         int(trials["rejected_heel_distance"].sum())),
+        ("rejected_hat_com_height", f"HAT COM not below {p['max_hat_com_height_m']:g} m",
+         int(trials["rejected_hat_com_height"].sum())),
+        ("rejected_unstable", "braking phase unstable", int(trials["rejected_unstable"].sum())),
+        ("crashed", "crash simulated to the end", int(trials["crashed"].sum())),
+        ("unstable_crash", "crash unstable", int(status.str.startswith("crash").sum())),
+    ]
+    frame = pd.DataFrame(rows, columns=["criterion", "description", "count"])
+    frame["fraction"] = frame["count"] / n if n else np.nan
+    return frame
+
+
+def _describe(values: pd.Series) -> dict[str, float]:
+    v = values.to_numpy(dtype=float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return {"n": 0, "mean": np.nan, "sd": np.nan, "min": np.nan, "max": np.nan}
+    return {"n": len(v), "mean": float(v.mean()),
+            "sd": float(v.std(ddof=1)) if len(v) > 1 else np.nan,
+            "min": float(v.min()), "max": float(v.max())}
+
+
+def pre_impact_table(trials: pd.DataFrame) -> pd.DataFrame:
+    """Mean, SD, min and max of the pre-impact variables over the accepted trials."""
+    data = accepted_trials(trials)
+    rows = [{"variable": name, "description": label, "unit": unit, **_describe(data[name])}
+            for name, label, unit in PRE_IMPACT_VARIABLES]
+    return pd.DataFrame(rows)
+
+
+def _r2_rmse(y: np.ndarray, p: np.ndarray) -> tuple[float, float]:
+    resid = y - p
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else np.nan
+    return r2, float(np.sqrt(np.mean(resid**2)))
+
+
+def peak_force_table(trials: pd.DataFrame, ours: RiskMap | None,
+                     paper: RiskMap | None = None) -> pd.DataFrame:
+    """Mean and SD of every peak over the crashed, stable trials, with (for F_RF, F_CF, F_AJ) our
+    fit's n, r^2, RMSE (residual standard error), F and p, and the published map's r^2 and RMS
+    error when it predicts the same accepted trials."""
+    paper = paper or paper_risk_map()
+    data = crashed_trials(trials)
+    fit_rows = accepted_trials(data)
+    pred = paper.predict(fit_rows["pedal_force"], fit_rows["heel_distance"],
+                         fit_rows["knee_angle"]) if len(fit_rows) else None
+    rows = []
+    for name, label, unit in PEAK_VARIABLES:
+        row: dict[str, Any] = {"variable": name, "description": label, "unit": unit,
+                               **_describe(data[name])}
+        if name in OUTPUTS and ours is not None:
+            f = ours[name]
+            row.update(fit_n=f.n_obs, r2=f.r2, rmse=f.rmse, f_statistic=f.f_statistic,
+                       f_pvalue=f.f_pvalue)
+            if pred is not None:
+                r2, rms = _r2_rmse(fit_rows[name].to_numpy(dtype=float),
+                                   np.asarray(getattr(pred, name)))
+                row.update(paper_map_r2=r2, paper_map_rms_error=rms)
+        rows.append(row)
+    cols = ["variable", "description", "unit", "n", "mean", "sd", "min", "max", "fit_n", "r2",
+            "rmse", "f_statistic", "f_pvalue", "paper_map_r2", "paper_map_rms_error"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def coefficient_comparison(ours: RiskMap | None, paper: RiskMap | None = None) -> pd.DataFrame:
+    """One row per Eq. 2 coefficient: term, then per force our value and SE and Table 4's."""
+    paper = paper or paper_risk_map()
+    frame = pd.DataFrame({"coefficient": list(COEFFICIENT_NAMES),
+                          "term": [TERMS[c] for c in COEFFICIENT_NAMES]})
+    for force in OUTPUTS:
+        if ours is not None:
+            frame[f"{force}_ours"] = ours[force].coefficients
+            frame[f"{force}_ours_se"] = ours[force].standard_errors
+        frame[f"{force}_paper"] = paper[force].coefficients
+        frame[f"{force}_paper_se"] = paper[force].standard_errors
+    return frame
+
+
+def injury_table(trials: pd.DataFrame) -> pd.DataFrame:
+    """Fractions of the crashed, stable trials beyond the injury references of SPEC section 8."""
+    data = crashed_trials(trials)
+    n = len(data)
+    dorsi = data["peak_dorsiflexion"].to_numpy(dtype=float)
+    f_rf = data["F_RF"].to_numpy(dtype=float)
+    f_cf = data["F_CF"].to_numpy(dtype=float)
+    f_aj = data["F_AJ"].to_numpy(dtype=float)
+    risk = np.asarray(ankle_injury_probability(f_aj)) if n else np.zeros(0)
+
+    def frac(mask: np.ndarray) -> tuple[int, float]:
+        count = int(np.sum(mask))
+        return count, (count / n if n else np.nan)
+
+    rows = []
+    for measure, description, mask in (
+        ("dorsiflexion_gt_45", f"peak dorsiflexion > {DORSIFLEXION_INJURY_DEG:g} deg "
+         "(Begeman & Prasad 1990)", dorsi > DORSIFLEXION_INJURY_DEG),
+        ("F_RF_gt_4000", f"F_RF > {CALCANEAL_FRACTURE_THRESHOLD_N:g} N (calcaneal fracture "
+         "reference)", f_rf > CALCANEAL_FRACTURE_THRESHOLD_N),
+        ("F_CF_gt_4000", f"F_CF > {CALCANEAL_FRACTURE_THRESHOLD_N:g} N",
+         f_cf > CALCANEAL_FRACTURE_THRESHOLD_N),
+        ("F_AJ_gt_6824", "F_AJ > 6.82 kN (50 % AIS 2+ risk, Kuppa et al. 2001)",
+         f_aj > KUPPA_50_PERCENT_N),
+    ):
+        count, fraction = frac(mask)
+        rows.append({"measure": measure, "description": description, "n": n, "count": count,
+                     "value": fraction})
+    rows.append({"measure": "kuppa_risk_mean", "description": "mean Kuppa P(AIS 2+) from F_AJ",
+                 "n": n, "count": np.nan,
+                 "value": float(risk.mean()) if n else np.nan})
+    rows.append({"measure": "kuppa_risk_max", "description": "largest Kuppa P(AIS 2+) from F_AJ",
+                 "n": n, "count": np.nan, "value": float(risk.max()) if n else np.nan})
+    return pd.DataFrame(rows)
+
+
+def peak_time_table(trials: pd.DataFrame, pulse_duration: float | None = None,
+                    window: float | None = None) -> pd.DataFrame:
+    """When the peaks occur (s after impact): median, quartiles, the fraction within 60 ms (the
+    publication's), after the pulse ended and on the last 0.5 ms of the window (peak possibly
+    cut off by the end of the simulation)."""
+    data = crashed_trials(trials)
+    rows = []
+    for name, label, _ in PEAK_VARIABLES:
+        t = data[f"t_{name}"].to_numpy(dtype=float)
+        t = t[np.isfinite(t)]
+        row: dict[str, Any] = {"variable": name, "description": label, "n": len(t)}
+        if len(t):
+            q1, med, q3 = np.percentile(t, [25, 50, 75])
+            row.update(median_s=med, q1_s=q1, q3_s=q3, within_60ms=float(np.mean(
+                t <= EARLY_PEAK_S)))
+            if pulse_duration is not None:
+                row["after_pulse"] = float(np.mean(t > pulse_duration))
+            if window is not None:
+                row["at_window_end"] = float(np.mean(t >= window - 5e-4))
+        rows.append(row)
+    cols = ["variable", "description", "n", "median_s", "q1_s", "q3_s", "within_60ms",
+            "after_pulse", "at_window_end"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def domain_coverage(trials: pd.DataFrame) -> dict[str, float]:
+    """Fraction of the accepted trials inside the published domain of validity, per variable."""
+    data = accepted_trials(trials)
+    out: dict[str, float] = {"n": len(data)}
+    inside = np.ones(len(data), dtype=bool)
+    for key, column in (("BF", "pedal_force"), ("HD", "heel_distance"), ("KA", "knee_angle")):
+        lo, hi = DOMAIN[key]
+        v = data[column].to_numpy(dtype=float)
+        ok = (v >= lo) & (v <= hi)
+        out[key] = float(ok.mean()) if len(v) else np.nan
+        inside &= ok
+    out["all"] = float(inside.mean()) if len(data) else np.nan
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# formatting
+# ---------------------------------------------------------------------------------------------
+
+
+def _fmt(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool | np.bool_):
+        return str(bool(value))
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if not math.isfinite(v):
+        return "–"
+    if v == 0:
+        return "0"
+    if abs(v) >= 1e5 or abs(v) < 1e-3:
+        return f"{v:.{digits - 1}e}"
+    decimals = max(0, digits - 1 - int(math.floor(math.log10(abs(v)))))
+    return f"{v:.{decimals}f}"
+
+
+def _fmt_p(p: Any) -> str:
+    if p is None or not math.isfinite(float(p)):
+        return "–"
+    p = float(p)
+    return "< 1e-300" if p == 0.0 else (f"{p:.2e}" if p < 1e-3 else f"{p:.3f}")
+
+
+def _pct(x: Any) -> str:
+    if x is None or not math.isfinite(float(x)):
+        return "–"
+    return f"{100 * float(x):.1f} %"
+
+
+def paper_style(value: float, se: float) -> str:
+    """A coefficient as in Table 4: mantissa(SE mantissa)e exponent, e.g. 1.741(0.764)e3."""
+    if not (math.isfinite(value) and math.isfinite(se)):
+        return "–"
+    if value == 0:
+        return f"0({se:.3g})"
+    exp = int(math.floor(math.log10(abs(value))))
+    scale = 10.0**exp
+    return f"{value / scale:.3f}({se / scale:.3f})e{exp}"
+
+
+def _md(header: list[str], rows: list[list[str]], align: str | None = None) -> str:
+    align = align or "l" + "r" * (len(header) - 1)
+    marks = {"l": "---", "r": "---:", "c": ":---:"}
+    lines = ["| " + " | ".join(header) + " |",
+             "| " + " | ".join(marks[a] for a in align) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# the report
+# ---------------------------------------------------------------------------------------------
+
+
+def _load_study(study_dir: Path) -> dict[str, Any]:
+    path = study_dir / STUDY
+    if not path.is_file():
+        raise StudyError(f"{study_dir} has no {STUDY}: run 'brake-env study' to finish it")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise StudyError(f"{path} is not valid JSON: {exc}") from None
+
+
+def _save(fig: Any, path: Path, dpi: int = 110) -> None:
+    fig.savefig(path, dpi=dpi)
+
+
+def write_report(study_dir: str | os.PathLike[str]) -> Path:
+    """Write ``report.md``, the CSV tables, ``risk_map_fit.json`` and the figures of a finished
+    study; returns the path of ``report.md``.
+
+    Raises :class:`~agents.baseline.StudyError` (a ValueError) if the directory holds no finished
+    study.
+    """
+    from agents.figures import (
+        RISK_MAP_KA,
+        fit_quality_figure,
+        peaks_vs_predictors_figure,
+        risk_map_figure,
+    )
+
+    root = Path(study_dir)
+    if not root.is_dir():
+        raise StudyError(f"study directory {root} does not exist")
+    study = _load_study(root)
+    trials = read_trials(root)
+    tables_dir = root / "tables"
+    figures_dir = root / "figures"
+    tables_dir.mkdir(exist_ok=True)
+    figures_dir.mkdir(exist_ok=True)
+
+    paper = paper_risk_map()
+    fit_error = None
+    try:
+        ours: RiskMap | None = fit(trials)
+    except ValueError as exc:
+        ours, fit_error = None, str(exc)
+    if ours is not None:
+        (root / "risk_map_fit.json").write_text(
+            json.dumps(ours.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+    pulse = study.get("pulse", {})
+    pulse_duration = pulse.get("duration_s")
+    margin = (study.get("params", {}).get("protocol", {}) or {}).get("crash_margin")
+    window = pulse_duration + margin if pulse_duration is not None and margin is not None \
+        else None
+
+    acceptance = acceptance_table(trials, study.get("acceptance"))
+    pre = pre_impact_table(trials)
+    peaks = peak_force_table(trials, ours, paper)
+    coefs = coefficient_comparison(ours, paper)
+    injury = injury_table(trials)
+    times = peak_time_table(trials, pulse_duration, window)
+    coverage = domain_coverage(trials)
+    csv = {"acceptance": acceptance, "pre_impact": pre, "peak_forces": peaks,
+           "coefficients": coefs, "injury": injury, "peak_times": times}
+    for name, frame in csv.items():
+        frame.to_csv(tables_dir / f"{name}.csv", index=False, float_format="%.10g")
+
+    # Figures.
+    figures = []
+    has_crashes = len(crashed_trials(trials)) > 0
+    if has_crashes:
+        _save(peaks_vs_predictors_figure(trials), figures_dir / "peaks_vs_predictors.png")
+        figures.append(("peaks_vs_predictors.png", "Peak F_RF, F_CF and F_AJ against BF, HD and "
+                        "KA (one point per crashed, stable trial; dashed: injury reference)."))
+    maps, titles = [paper], [f"publication ({PAPER_SOURCE})"]
+    if ours is not None:
+        maps.append(ours)
+        titles.append(f"our fit ({ours.source})")
+    for force in OUTPUTS:
+        fig = risk_map_figure(force, maps, trials if has_crashes else None, titles=titles)
+        _save(fig, figures_dir / f"risk_map_{force}.png")
+        figures.append((f"risk_map_{force}.png",
+                        f"Risk map of {force} over BF x HD at KA = "
+                        + ", ".join(f"{k:g}" for k in RISK_MAP_KA) + " deg: publication's "
+                        "coefficients (left) and our fit (right); thick contour: injury "
+                        "reference; hatched: negative raw prediction; white dots: our trials "
+                        "within 10 deg of the knee angle."))
+    if has_crashes:
+        short = ["publication", "our fit"][:len(maps)]
+        _save(fit_quality_figure(trials, maps, short), figures_dir / "fit_quality.png")
+        figures.append(("fit_quality.png", "Simulated against predicted peak forces, for the "
+                        "published map and our fit (diagonal: perfect prediction)."))
+
+    text = _markdown(root, study, trials, acceptance, pre, peaks, coefs, injury, times,
+                     coverage, ours, fit_error, figures, window)
+    path = root / "report.md"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptance: pd.DataFrame,
+              pre: pd.DataFrame, peaks: pd.DataFrame, coefs: pd.DataFrame,
+              injury: pd.DataFrame, times: pd.DataFrame, coverage: dict[str, float],
+              ours: RiskMap | None, fit_error: str | None, figures: list[tuple[str, str]],
+              window: float | None) -> str:
+    t = study.get("timing", {})
+    v = study.get("versions", {})
+    pulse = study.get("pulse", {})
+    out: list[str] = []
+    out.append("# Random-activation baseline study\n")
+    out.append("Hardin, Su & van den Bogert (2004) method (SPEC.md section 8): uniform random "
+               "stimulation of the six right-leg muscles, braking for every set, acceptance "
+               "(SPEC section 7), crash for every accepted set, and the quadratic regression "
+               "(Eq. 2) of the peak forces on BF, HD and KA.\n")
+    info = [
+        ["stimulation sets (n)", str(study.get("n", len(trials)))],
+        ["seed", f"{study.get('seed')} (`{study.get('stimulation', {}).get('generator', '')}`)"],
+        ["chunk size / chunks", f"{study.get('chunk_size')} / {study.get('n_chunks')}"],
+        ["model parameters (hash)", f"`{study.get('params_hash')}`"],
+        ["crash pulse", f"{pulse.get('name')} (delta-v {_fmt(pulse.get('delta_v_km_h'))} km/h, "
+                        f"{_fmt(1e3 * pulse.get('duration_s', math.nan))} ms, peak "
+                        f"{_fmt(pulse.get('peak_deceleration_g'))} g; key `{pulse.get('key')}`)"],
+        ["crash window", "–" if window is None else f"{1e3 * window:g} ms after impact"],
+        ["versions", ", ".join(f"{k} {val}" for k, val in v.items())],
+        ["wall time (this run)", f"{_fmt(t.get('wall_time_s'))} s, "
+                                 f"{_fmt(t.get('trials_per_second'))} trials/s, "
+                                 f"{_pct(t.get('simulation_fraction'))} inside simulate_trials "
+                                 f"({t.get('mode')}; {t.get('chunks_computed')} chunks simulated, "
+                                 f"{t.get('chunks_reused')} reused)"],
+        ["wall time (all runs)", f"{_fmt(t.get('total_wall_time_s'))} s over {t.get('runs')} "
+                                 f"run(s)"],
+        ["trials.parquet sha256", f"`{study.get('files', {}).get('trials_sha256')}`"],
+    ]
+    out.append(_md(["", ""], info, "ll") + "\n")
+
+    out.append("## Acceptance\n")
+    out.append(_md(["criterion", "count", "fraction"],
+                   [[r.description, str(r.count), _pct(r.fraction)]
+                    for r in acceptance.itertuples()]) + "\n")
+    out.append("A trial can fail more than one criterion. Table: "
+               "[tables/acceptance.csv](tables/acceptance.csv).\n")
+
+    n_acc = int(acceptance.loc[acceptance.criterion == "accepted", "count"].iloc[0])
+    out.append(f"## Pre-impact variables (accepted trials, n = {n_acc})\n")
+    out.append(_md(["variable", "unit", "mean", "SD", "min", "max"],
+                   [[r.description, r.unit, _fmt(r.mean), _fmt(r.sd), _fmt(r.min), _fmt(r.max)]
+                    for r in pre.itertuples()]) + "\n")
+    dom = DOMAIN
+    out.append(f"Inside the publication's domain of validity (BF {dom['BF'][0]:g}-"
+               f"{dom['BF'][1]:g} N, HD {dom['HD'][0]:g}-{dom['HD'][1]:g} m, KA "
+               f"{dom['KA'][0]:g} to {dom['KA'][1]:g} deg): BF {_pct(coverage.get('BF'))}, HD "
+               f"{_pct(coverage.get('HD'))}, KA {_pct(coverage.get('KA'))}, all three "
+               f"{_pct(coverage.get('all'))} of the accepted trials. Table: "
+               "[tables/pre_impact.csv](tables/pre_impact.csv).\n")
+
+    n_crash = int(peaks["n"].iloc[0]) if len(peaks) else 0
+    out.append(f"## Peak crash forces (crashed, stable trials, n = {n_crash}) and the Eq. 2 "
+               "fit\n")
+    rows = []
+    for r in peaks.itertuples():
+        rows.append([f"{r.variable} ({r.unit})", _fmt(r.mean), _fmt(r.sd), _fmt(r.min),
+                     _fmt(r.max), _fmt(r.r2, 3), _fmt(r.rmse), _fmt(r.f_statistic),
+                     _fmt_p(r.f_pvalue), _fmt(r.paper_map_r2, 3),
+                     _fmt(r.paper_map_rms_error)])
+    out.append(_md(["peak", "mean", "SD", "min", "max", "our r²", "our RMSE (N)", "F", "p",
+                    "paper map r²", "paper map RMS error (N)"], rows) + "\n")
+    if ours is None:
+        out.append(f"No fit: {fit_error}\n")
+    else:
+        out.append(f"Our fit: ordinary least squares of Eq. 2 on {ours['F_RF'].n_obs} accepted, "
+                   "crashed, stable trials (statsmodels); RMSE is the residual standard error "
+                   "sqrt(SSR / (n - 10)). *Paper map* columns: the publication's Table 4 "
+                   "coefficients predicting the same trials (r² = 1 - SSR / SST, negative when "
+                   "worse than the mean). SPEC.md lists no r² of the publication's own fits "
+                   "to compare with. Table: [tables/peak_forces.csv](tables/peak_forces.csv).\n")
+
+    out.append("## Coefficients: our fit beside the publication's (Table 4)\n")
+    out.append("Value(standard error)e exponent, units giving N with BF in N, HD in m, KA in "
+               "deg.\n")
+    header = ["coefficient", "term"]
+    for force in OUTPUTS:
+        header += [f"{force} ours", f"{force} paper"]
+    rows = []
+    for r in coefs.to_dict("records"):
+        row = [r["coefficient"], r["term"]]
+        for force in OUTPUTS:
+            row.append(paper_style(r[f"{force}_ours"], r[f"{force}_ours_se"])
+                       if ours is not None else "–")
+            row.append(paper_style(r[f"{force}_paper"], r[f"{force}_paper_se"]))
+        rows.append(row)
+    out.append(_md(header, rows, "ll" + "r" * (len(header) - 2)) + "\n")
+    out.append("Table: [tables/coefficients.csv](tables/coefficients.csv); our map as JSON: "
+               "[risk_map_fit.json](risk_map_fit.json).\n")
+
+    out.append(f"## Injury references (crashed, stable trials, n = {n_crash})\n")
+    rows = []
+    for r in injury.itertuples():
+        count = "–" if not math.isfinite(float(r.count)) else str(int(r.count))
+        value = _pct(r.value) if r.measure.endswith(("gt_45", "gt_4000", "gt_6824")) \
+            else _fmt(r.value, 3)
+        rows.append([r.description, count, value])
+    out.append(_md(["measure", "count", "fraction / value"], rows) + "\n")
+    out.append("Table: [tables/injury.csv](tables/injury.csv).\n")
+
+    out.append("## When the peaks occur\n")
+    rows = []
+    for r in times.itertuples():
+        rows.append([r.description, _fmt(1e3 * r.median_s, 3), _fmt(1e3 * r.q1_s, 3),
+                     _fmt(1e3 * r.q3_s, 3), _pct(r.within_60ms), _pct(r.after_pulse),
+                     _pct(r.at_window_end)])
+    out.append(_md(["peak", "median (ms)", "Q1 (ms)", "Q3 (ms)", "within 60 ms",
+                    "after the pulse", "at the window end"], rows) + "\n")
+    notes = ["The publication's peaks occurred within 60 ms of impact. Peaks on the last 0.5 ms "
+             "of the crash window may have been cut off by the end of the simulation. Table: "
+             "[tables/peak_times.csv](tables/peak_times.csv)."]
+    late = times.set_index("variable")["after_pulse"]
+    late_forces = [f for f in OUTPUTS if f in late and math.isfinite(late[f]) and late[f] > 0.5]
+    if late_forces:
+        notes.append(f"**Note:** most peaks of {', '.join(late_forces)} occur after the crash "
+                     "pulse has ended, unlike the publication's; the regression then describes "
+                     "that late event (see the time series of a single trial with "
+                     "`brake-env simulate --plot`).")
+    out.append(" ".join(notes) + "\n")
+
+    out.append("## Figures\n")
+    for name, caption in figures:
+        out.append(f"**{name}**: {caption}\n")
+        out.append(f"![{name}](figures/{name})\n")
+    return "\n".join(out)

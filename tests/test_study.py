@@ -1,0 +1,299 @@
+"""Tests of the random-activation study (agents.baseline, ``brake-env study``).
+
+One reference study of N = 200 sets in chunks of 40 (about 4 s) is run once through the CLI; the
+other tests compare against its bytes: a second run, an interrupted-then-resumed run (stopped by
+``max_chunks``, by SIGKILL of a real ``brake-env study`` process, and with damaged, foreign and
+missing chunk files), and the same chunks on a two-process Dask cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from agents import baseline
+from agents.baseline import StudyError, draw_stimulations, run_study, study_columns
+from brake_env import ModelParams, half_sine_pulse, simulate_trials
+from brake_env.cli import COMMANDS, main
+from brake_env.params import MUSCLE_NAMES
+
+N = 200
+CHUNK = 40
+SEED = 3
+ARGS = ["--n", str(N), "--seed", str(SEED), "--chunk-size", str(CHUNK), "--no-progress"]
+
+
+def _bytes(path: Path) -> bytes:
+    return Path(path).read_bytes()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The reference study, run through the CLI; returns (directory, stdout)."""
+    out = tmp_path_factory.mktemp("study") / "ref"
+    import io
+    from contextlib import redirect_stdout
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        code = main(["study", *ARGS, "--out", str(out)])
+    assert code == 0
+    return out, buf.getvalue()
+
+
+def test_study_registered():
+    assert {"study", "report", "simulate", "params"} <= set(COMMANDS)
+    assert main(["study", "--help"]) == 0
+
+
+def test_stimulations_deterministic_and_uniform():
+    u = draw_stimulations(5000, 11)
+    assert u.shape == (5000, len(MUSCLE_NAMES))
+    assert np.array_equal(u, np.random.default_rng(11).uniform(0, 1, (5000, 6)))
+    assert np.array_equal(draw_stimulations(100, 11), u[:100])  # chunking cannot change rows
+    assert u.min() >= 0.0 and u.max() < 1.0
+    assert np.allclose(u.mean(axis=0), 0.5, atol=0.02)
+    assert not np.array_equal(draw_stimulations(100, 12), u[:100])
+
+
+def test_small_study_end_to_end(reference):
+    out, stdout = reference
+    assert f"wrote {out / 'trials.parquet'}" in stdout and "trials/s" in stdout
+    trials = pd.read_parquet(out / "trials.parquet")
+    assert list(trials.columns) == study_columns()
+    assert isinstance(trials.index, pd.RangeIndex) and trials.index.equals(pd.RangeIndex(N))
+    assert np.array_equal(trials["trial"].to_numpy(), np.arange(N))
+    u = trials[[f"u_{m}" for m in MUSCLE_NAMES]].to_numpy()
+    assert np.array_equal(u, draw_stimulations(N, SEED))
+
+    # Crash exactly for the accepted (and stable) sets; peaks only where crashed.
+    assert trials["crashed"].equals(trials["accepted"] & ~trials["unstable"])
+    assert trials.loc[trials["crashed"], "F_AJ"].notna().all()
+    assert trials.loc[~trials["crashed"], "F_AJ"].isna().all()
+    acc = trials["accepted"]
+    assert 0 < acc.sum() < N  # this seed has both accepted and rejected sets
+    rejected_bf = ~trials["pedal_force"].between(0, 1200)
+    assert trials["rejected_pedal_force"].equals(rejected_bf)
+
+    study = json.loads((out / "study.json").read_text())
+    c = study["counts"]
+    assert c["total"] == N
+    assert c["accepted"] == int(acc.sum())
+    assert c["rejected"] == N - c["accepted"]
+    assert c["crashed"] == int(trials["crashed"].sum())
+    assert c["unstable"] == int(trials["unstable"].sum())
+    for reason in ("pedal_force", "heel_distance", "hat_com_height", "unstable"):
+        assert c[f"rejected_{reason}"] == int(trials[f"rejected_{reason}"].sum())
+    params = ModelParams()
+    assert study["params_hash"] == params.hash
+    assert ModelParams.from_dict(study["params"]).hash == params.hash
+    assert study["pulse"]["key"] == baseline.pulse_key(half_sine_pulse())
+    assert (study["n"], study["seed"], study["chunk_size"], study["n_chunks"]) == (N, SEED,
+                                                                                   CHUNK, 5)
+    assert set(study["versions"]) >= {"brake_env", "numpy", "numba", "python"}
+    t = study["timing"]
+    assert t["wall_time_s"] > 0 and t["trials_per_second"] > 0
+    assert 0.5 < t["simulation_fraction"] <= 1.0
+    assert t["trials_simulated"] == N and t["chunks_computed"] == 5
+    assert t["total_wall_time_s"] == pytest.approx(t["wall_time_s"])
+    import hashlib
+
+    assert study["files"]["trials_sha256"] == hashlib.sha256(
+        _bytes(out / "trials.parquet")).hexdigest()
+    # No timestamps or paths in the table's metadata.
+    meta = pq.read_metadata(out / "trials.parquet")
+    assert b"brake_env.study_chunk" not in (meta.metadata or {})
+
+
+def test_rows_equal_direct_simulation(reference):
+    """Chunked study rows are bitwise those of one simulate_trials call on the same sets."""
+    out, _ = reference
+    trials = pd.read_parquet(out / "trials.parquet")
+    rows = [0, 41, 119, 199]
+    direct = simulate_trials(draw_stimulations(N, SEED)[rows], crash="accepted", workers=1)
+    got = trials.iloc[rows].drop(columns="trial").reset_index(drop=True)
+    pd.testing.assert_frame_equal(got, direct, check_exact=True)
+
+
+def test_reproducible_bytes(reference, tmp_path):
+    out, _ = reference
+    again = tmp_path / "again"
+    summary = run_study(again, n=N, seed=SEED, chunk_size=CHUNK, workers=1, progress=False)
+    assert summary.complete and summary.chunks_computed == 5
+    assert _bytes(again / "trials.parquet") == _bytes(out / "trials.parquet")
+    # A different seed gives a different table.
+    other = run_study(tmp_path / "other", n=CHUNK, seed=SEED + 1, chunk_size=CHUNK,
+                      progress=False)
+    assert _bytes(other.trials_path) != _bytes(out / "trials.parquet")
+
+
+def test_resume_after_max_chunks_and_damage(reference, tmp_path):
+    out, _ = reference
+    d = tmp_path / "resume"
+    seen = []
+    part = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False, max_chunks=3,
+                     on_chunk=seen.append)
+    assert not part.complete and part.chunks_done == 3 and seen == [0, 1, 2]
+    assert part.trials_path is None
+    assert not (d / "trials.parquet").exists() and not (d / "study.json").exists()
+    chunks = sorted((d / "chunks").glob("chunk-*.parquet"))
+    assert [c.name for c in chunks] == [f"chunk-{k:05d}.parquet" for k in range(3)]
+
+    # Damage: truncate chunk 1 (as if killed while writing without the atomic rename), put a
+    # foreign chunk (another seed) in place of chunk 2, leave a stale temporary file.
+    data = chunks[1].read_bytes()
+    chunks[1].write_bytes(data[: len(data) // 2])
+    foreign = run_study(tmp_path / "foreign", n=CHUNK * 3, seed=SEED + 1, chunk_size=CHUNK,
+                        progress=False)
+    shutil.copy(foreign.out_dir / "chunks" / "chunk-00002.parquet", chunks[2])
+    (d / "chunks" / ".chunk-00003.parquet.tmp-999").write_bytes(b"partial")
+
+    done = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False, workers=1)
+    assert done.complete
+    assert done.chunks_reused == 1 and done.chunks_recomputed == 2 and done.chunks_computed == 4
+    assert not list((d / "chunks").glob(".chunk-*"))
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+    t = json.loads((d / "study.json").read_text())["timing"]
+    assert t["runs"] == 2 and t["chunks_computed"] == 4
+    assert t["total_wall_time_s"] > t["wall_time_s"] > 0
+
+    # Flip one byte inside a data page of chunk 0: the page checksum catches it.
+    c0 = d / "chunks" / "chunk-00000.parquet"
+    raw = bytearray(c0.read_bytes())
+    raw[len(raw) // 3] ^= 0xFF
+    c0.write_bytes(bytes(raw))
+    again = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert again.chunks_recomputed == 1 and again.chunks_computed == 1
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+
+    # Complete: a rerun simulates nothing and rewrites the same bytes.
+    rerun = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert rerun.chunks_computed == 0 and rerun.chunks_reused == 5
+    assert rerun.trials_per_second is None
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+
+
+def test_resume_after_sigkill(reference, tmp_path):
+    """Kill a real ``brake-env study`` process once two chunks are on disk, then resume it."""
+    out, _ = reference
+    d = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "brake_env.cli", "study", *ARGS, "--workers", "1", "--out",
+           str(d)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list((d / "chunks").glob("chunk-*.parquet"))) >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (d / "trials.parquet").exists()
+    before = len(list((d / "chunks").glob("chunk-*.parquet")))
+    assert 2 <= before < 5
+
+    assert main(["study", *ARGS, "--out", str(d)]) == 0
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+    t = json.loads((d / "study.json").read_text())["timing"]
+    assert t["chunks_reused"] == before and t["chunks_computed"] == 5 - before
+
+
+def test_different_arguments_refused(reference, capsys):
+    out, _ = reference
+    stamp = _bytes(out / "trials.parquet")
+    with pytest.raises(StudyError, match=r"seed: 3 in the directory, 4 requested"):
+        run_study(out, n=N, seed=SEED + 1, chunk_size=CHUNK, progress=False)
+    with pytest.raises(StudyError, match=r"n \(number of stimulation sets\): 200") as exc:
+        run_study(out, n=N + 1, seed=SEED, chunk_size=CHUNK + 1, progress=False)
+    assert "chunk size: 40 in the directory, 41 requested" in str(exc.value)
+    assert "seed" not in str(exc.value)
+    with pytest.raises(StudyError, match="model parameters"):
+        run_study(out, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
+                  params=ModelParams().replace(contacts={"friction": 0.8}))
+    with pytest.raises(StudyError, match="crash pulse"):
+        run_study(out, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
+                  pulse=half_sine_pulse(duration=0.09))
+    assert isinstance(StudyError("x"), ValueError)
+
+    capsys.readouterr()
+    assert main(["study", "--n", "150", "--seed", str(SEED), "--chunk-size", str(CHUNK),
+                 "--no-progress", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("brake-env: error: ") and "n (number of stimulation sets)" in err
+    assert "Traceback" not in err
+    assert _bytes(out / "trials.parquet") == stamp  # nothing was touched
+
+
+def test_bad_study_arguments(tmp_path, capsys):
+    for argv in (["--n", "0"], ["--n", "x"], ["--seed", "-1"], ["--chunk-size", "0"],
+                 ["--workers", "0"]):
+        assert main(["study", *argv, "--out", str(tmp_path / "bad")]) == 2
+        assert "brake-env: error:" in capsys.readouterr().err
+    assert main(["study", "--n", "10"]) == 2  # --out is required
+    capsys.readouterr()
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(StudyError, match="not a directory"):
+        run_study(f, n=10, progress=False)
+    (tmp_path / "alien" / "chunks").mkdir(parents=True)
+    with pytest.raises(StudyError, match="no manifest.json"):
+        run_study(tmp_path / "alien", n=10, progress=False)
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / "manifest.json").write_text("{not json")
+    with pytest.raises(StudyError, match="damaged"):
+        run_study(damaged, n=10, progress=False)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_scheduler_without_dask(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    with pytest.raises(StudyError, match=r"dask\.distributed.*pip install"):
+        run_study(tmp_path / "d", n=10, chunk_size=5, scheduler="tcp://127.0.0.1:1",
+                  progress=False)
+
+
+def test_dask_local_cluster_equals_local_run(reference, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out, _ = reference
+    d = tmp_path / "dask"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, host="127.0.0.1") as cluster:
+        # Half through the address (as the CLI does), the rest through a Client object.
+        part = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False, max_chunks=2,
+                         scheduler=cluster.scheduler_address)
+        assert not part.complete and part.chunks_done == 2
+        with distributed.Client(cluster) as client:
+            summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
+                                scheduler=client)
+    assert summary.complete and summary.mode == "dask" and summary.chunks_computed == 3
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+    study = json.loads((d / "study.json").read_text())
+    assert study["timing"]["mode"] == "dask" and study["timing"]["slots"] == 2
+    assert "distributed" in study["versions"]
+    assert 0 < study["timing"]["simulation_fraction"] <= 1.0
+
+
+def test_scheduler_unreachable(monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(baseline, "DASK_CONNECT_TIMEOUT", "1s")
+    with pytest.raises(StudyError, match="cannot connect to the Dask scheduler"):
+        baseline._run_dask("tcp://127.0.0.1:1", [0], draw_stimulations(5, 0), 5, 5,
+                           ModelParams(), half_sine_pulse(), "x", None, None, None, {})
