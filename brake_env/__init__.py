@@ -9,6 +9,7 @@ state derivative (:mod:`brake_env.simulator`).
 >>> result.pre_impact["pedal_force"], result.peaks["F_AJ"]  # doctest: +SKIP
 """
 
+import brake_env.envs  # noqa: F401  (registers BrakePosture-v0 and BrakeCrash-v0)
 from brake_env.model.pulse import CrashPulse, PulseFileError, half_sine_pulse, load_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.seated import seated_state
