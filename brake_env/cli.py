@@ -517,3 +517,69 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# ---------------------------------------------------------------------------------------------
+# demo
+# ---------------------------------------------------------------------------------------------
+
+
+def _add_demo_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", metavar="DIR", default="brake-env-demo",
+                   help="folder for the demo's outputs (default: ./brake-env-demo)")
+    p.add_argument("--n", type=int, default=200,
+                   help="stimulation sets of the small baseline study (default: 200)")
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    """One trial with its figure, a small baseline study with its report, and one closed-loop
+    BrakeCrash-v0 episode: every layer of the product, end to end, in about a minute."""
+    import gymnasium as gym
+    import numpy as np
+
+    from agents.baseline import run_study
+    from agents.report import write_report
+    from brake_env.plotting import trial_figure
+    from brake_env.simulator.trial import simulate_trial
+
+    if args.n < 20:
+        raise CliError(f"--n must be at least 20 for the regression, got {args.n}")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"cannot create demo folder {out}: {_reason(exc)}") from None
+    stimulation = [0.2, 0.1, 0.1, 0.6, 0.3, 0.3]
+    print(f"1/3  one braking trial and crash, stimulation {stimulation}")
+    result = simulate_trial(stimulation, record=True)
+    pre, peaks = result.pre_impact, result.peaks
+    print(f"     BF {pre['pedal_force']:.0f} N, HD {pre['heel_distance']:.3f} m, "
+          f"KA {pre['knee_angle']:.1f} deg -> F_CF {peaks['F_CF']:.0f} N, "
+          f"F_AJ {peaks['F_AJ']:.0f} N")
+    trial_figure(result).savefig(out / "trial.png", dpi=120)
+    print(f"     figure: {out / 'trial.png'}")
+    print(f"2/3  baseline study of {args.n} random stimulation sets, then its report")
+    study_dir = out / "study"
+    summary = run_study(study_dir, n=args.n, seed=0, progress=False)
+    report = write_report(study_dir)
+    print(f"     {summary.counts.get('accepted', 0)} of {args.n} accepted; report: {report}")
+    print("3/3  one BrakeCrash-v0 episode, constant moderate braking")
+    env = gym.make("BrakeCrash-v0")
+    env.reset(seed=0)
+    action = np.array(stimulation, dtype=np.float32) * 2.0 - 1.0
+    total, steps, done, info = 0.0, 0, False, {}
+    while not done:
+        _, reward, terminated, truncated, info = env.step(action)
+        total += float(reward)
+        steps += 1
+        done = terminated or truncated
+    env.close()
+    summary_info = info.get("summary", {})
+    peak_cf = summary_info.get("F_CF", float("nan"))
+    peak_aj = summary_info.get("F_AJ", float("nan"))
+    print(f"     {steps} steps, return {total:.2f}, F_CF {peak_cf:.0f} N, F_AJ {peak_aj:.0f} N")
+    return EXIT_OK
+
+
+register_command("demo", "run every layer end to end: a trial, a small study and report, an "
+                 "RL environment episode", _add_demo_arguments, _run_demo)

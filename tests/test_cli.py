@@ -220,3 +220,18 @@ def test_console_script_json():
                          capture_output=True, text=True, timeout=300, check=False)
     assert bad.returncode == 2
     assert bad.stderr.startswith("brake-env: error: ") and "Traceback" not in bad.stderr
+
+
+def test_demo_runs_every_layer(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--n", "40"]) == 0
+    out = capsys.readouterr().out
+    assert "1/3" in out and "2/3" in out and "3/3" in out
+    assert (tmp_path / "demo" / "trial.png").stat().st_size > 20_000
+    assert (tmp_path / "demo" / "study" / "trials.parquet").exists()
+    assert (tmp_path / "demo" / "study" / "report.md").exists()
+    assert "return" in out and "nan" not in out.lower()
+
+
+def test_demo_rejects_tiny_study(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--n", "5"]) == 2
+    assert "--n must be at least 20" in capsys.readouterr().err
