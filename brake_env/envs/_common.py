@@ -280,30 +280,6 @@ class ThreadRunner:
         self._pool = None
 
 
-def pre_impact_dict(diag: np.ndarray, y: np.ndarray, protocol: Any) -> dict[str, Any]:
-    """Pre-impact variables as in :class:`~brake_env.simulator.trial.TrialResult`."""
-    from brake_env.simulator.derivative import D_BF, D_HAT_HEIGHT, D_HD
-
-    pre: dict[str, Any] = {
-        "pedal_force": float(diag[D_BF]),
-        "heel_distance": float(diag[D_HD]),
-        "hip_angle": math.degrees(y[3]),
-        "knee_angle": math.degrees(y[4]),
-        "ankle_angle": math.degrees(y[5]),
-        "hat_com_height": float(diag[D_HAT_HEIGHT]),
-    }
-    reasons = []
-    if not 0.0 <= pre["pedal_force"] <= protocol.max_pedal_force:
-        reasons.append("pedal_force")
-    if not 0.0 <= pre["heel_distance"] <= protocol.max_heel_distance:
-        reasons.append("heel_distance")
-    if not pre["hat_com_height"] < protocol.max_hat_com_height:
-        reasons.append("hat_com_height")
-    pre["accepted"] = not reasons
-    pre["rejection_reasons"] = tuple(reasons)
-    return pre
-
-
 def summary(stimulation: np.ndarray, pre: dict[str, Any] | None, peaks: np.ndarray | None,
             peak_times: np.ndarray | None, unstable: bool, status: str,
             extra: dict[str, Any]) -> dict[str, Any]:

@@ -55,6 +55,7 @@ from brake_env.simulator.derivative import (
     evaluate,
 )
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES
+from brake_env.simulator.trial import pre_impact_variables
 
 DEFAULT_CONTROL_FREQUENCY = 100.0
 """Control steps per second (Hz)."""
@@ -342,9 +343,9 @@ class CrashCore:
 
     def pre_impact(self, i: int) -> dict[str, Any]:
         S = self.S[i]
-        return _common.pre_impact_dict(S[S_DIAG_IMPACT:S_DIAG_IMPACT + N_DIAG],
-                                       S[S_Y_IMPACT:S_Y_IMPACT + N_STATE],
-                                       self.scenario.params.protocol)
+        return pre_impact_variables(S[S_DIAG_IMPACT:S_DIAG_IMPACT + N_DIAG],
+                                    S[S_Y_IMPACT:S_Y_IMPACT + N_STATE],
+                                    self.scenario.params.protocol)
 
     def summary(self, i: int) -> dict[str, Any]:
         S, I = self.S[i], self.I[i]

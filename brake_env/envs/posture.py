@@ -35,7 +35,7 @@ from brake_env.simulator.integrator import (
     STATUS_MESSAGES,
     STATUS_OK,
 )
-from brake_env.simulator.trial import belt_rest_lengths
+from brake_env.simulator.trial import belt_rest_lengths, pre_impact_variables
 
 DEFAULT_POSTURE_WEIGHTS = {"calcaneal": 1.0, "ankle": 1.0, "braking": 10.0, "posture": 5.0}
 DEFAULT_UNSTABLE_PENALTY = 100.0
@@ -173,8 +173,8 @@ class PostureCore:
     def pre_impact(self, i: int) -> dict[str, Any] | None:
         if self.status_braking[i] != STATUS_OK:
             return None
-        return _common.pre_impact_dict(self.diag[i], self.y_impact[i],
-                                       self.scenario.params.protocol)
+        return pre_impact_variables(self.diag[i], self.y_impact[i],
+                                    self.scenario.params.protocol)
 
     def info_reset(self, i: int) -> dict[str, Any]:
         ctx = self.contexts[i]

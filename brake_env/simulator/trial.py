@@ -198,6 +198,29 @@ def belt_rest_lengths(y: np.ndarray, model: CompiledModel, slack: float) -> np.n
     return out
 
 
+def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Any) -> dict[str, Any]:
+    """Pre-impact variables (SPEC section 7) from the diagnostics and state at impact, with the
+    acceptance decision and the reasons for a rejection (names in :data:`REJECTION_REASONS`)."""
+    pre: dict[str, Any] = {
+        "pedal_force": float(diag[D_BF]),
+        "heel_distance": float(diag[D_HD]),
+        "hip_angle": math.degrees(y[3]),
+        "knee_angle": math.degrees(y[4]),
+        "ankle_angle": math.degrees(y[5]),
+        "hat_com_height": float(diag[D_HAT_HEIGHT]),
+    }
+    reasons = []
+    if not 0.0 <= pre["pedal_force"] <= protocol.max_pedal_force:
+        reasons.append("pedal_force")
+    if not 0.0 <= pre["heel_distance"] <= protocol.max_heel_distance:
+        reasons.append("heel_distance")
+    if not pre["hat_com_height"] < protocol.max_hat_com_height:
+        reasons.append("hat_com_height")
+    pre["accepted"] = not reasons
+    pre["rejection_reasons"] = tuple(reasons)
+    return pre
+
+
 def _run(setup: _Setup, u: np.ndarray, record: bool, crash: str) -> TrialResult:
     p = setup.params
     it = p.integrator
@@ -231,24 +254,8 @@ def _run(setup: _Setup, u: np.ndarray, record: bool, crash: str) -> TrialResult:
     if status != STATUS_OK:
         return TrialResult(u, {"accepted": False, "rejection_reasons": ("unstable",)}, {}, True,
                            f"braking: {STATUS_MESSAGES[status]}", _record(records))
-    pre: dict[str, Any] = {
-        "pedal_force": float(diag[D_BF]),
-        "heel_distance": float(diag[D_HD]),
-        "hip_angle": math.degrees(y[3]),
-        "knee_angle": math.degrees(y[4]),
-        "ankle_angle": math.degrees(y[5]),
-        "hat_com_height": float(diag[D_HAT_HEIGHT]),
-    }
-    pr = p.protocol
-    reasons = []
-    if not 0.0 <= pre["pedal_force"] <= pr.max_pedal_force:
-        reasons.append("pedal_force")
-    if not 0.0 <= pre["heel_distance"] <= pr.max_heel_distance:
-        reasons.append("heel_distance")
-    if not pre["hat_com_height"] < pr.max_hat_com_height:
-        reasons.append("hat_com_height")
-    pre["accepted"] = not reasons
-    pre["rejection_reasons"] = tuple(reasons)
+    pre = pre_impact_variables(diag, y, p.protocol)
+    reasons = pre["rejection_reasons"]
     impact_state = y.copy()
     if crash == "none" or (crash == "accepted" and reasons):
         return TrialResult(u, pre, {}, False, "ok", _record(records), impact_state)
