@@ -335,12 +335,35 @@ def summary(stimulation: np.ndarray, pre: dict[str, Any] | None, peaks: np.ndarr
     return row
 
 
+class RenderedEnvMixin:
+    """``close`` and pickling shared by the environments: each holds a numerical ``core`` and a
+    lazily built matplotlib ``_renderer`` that must not travel with a pickle."""
+
+    _renderer: Any
+    core: Any
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.core.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
 __all__ = [
     "DEFAULT_DELTA_V",
     "DEFAULT_PULSE_DURATION",
     "DEFAULT_TARGET_PEDAL_FORCE",
     "Context",
     "Scenario",
+    "RenderedEnvMixin",
     "ThreadRunner",
     "action_space",
     "summary",

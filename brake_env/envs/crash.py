@@ -400,7 +400,7 @@ class CrashCore:
         self.runner.close()
 
 
-class BrakeCrashEnv(gym.Env):
+class BrakeCrashEnv(_common.RenderedEnvMixin, gym.Env):
     r"""
     ## Description
     Closed-loop control of the six right-leg muscles of a driver who brakes and is then hit by
@@ -705,21 +705,6 @@ class BrakeCrashEnv(gym.Env):
             self._draw(snap, show=True)
             return None
         return self._draw(snap)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.core.close()
-
-    # ---- pickling: the full dynamic state travels, caches and threads are rebuilt ----------
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
 
 
 __all__ = ["BrakeCrashEnv", "CrashCore", "observation_table"]

@@ -219,7 +219,7 @@ class PostureCore:
         self.runner.close()
 
 
-class BrakePostureEnv(gym.Env):
+class BrakePostureEnv(_common.RenderedEnvMixin, gym.Env):
     r"""
     ## Description
     The protocol of Hardin, Su & van den Bogert (J Biomech Eng 2004) as a one-step decision:
@@ -423,20 +423,6 @@ class BrakePostureEnv(gym.Env):
                                       title="BrakePosture-v0")
         frame = self._renderer.draw(snap, show=self.render_mode == "human")
         return None if self.render_mode == "human" else frame
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.core.close()
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
 
 
 __all__ = ["BrakePostureEnv", "PostureCore"]
