@@ -9,6 +9,7 @@ pool (the compiled integrator releases the GIL), bitwise identical to one at a t
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -302,8 +303,6 @@ def _setup(params: ModelParams | None, pulse: CrashPulse | None) -> _Setup:
 
 def pulse_key(pulse: CrashPulse) -> str:
     """Digest of a pulse's samples (identifies it in caches and output files)."""
-    import hashlib
-
     h = hashlib.sha256(np.ascontiguousarray(pulse.time).tobytes())
     h.update(np.ascontiguousarray(pulse.acceleration).tobytes())
     return h.hexdigest()[:16]
