@@ -335,18 +335,11 @@ def summary(stimulation: np.ndarray, pre: dict[str, Any] | None, peaks: np.ndarr
     return row
 
 
-class RenderedEnvMixin:
-    """``close`` and pickling shared by the environments: each holds a numerical ``core`` and a
-    lazily built matplotlib ``_renderer`` that must not travel with a pickle."""
+class PicklableRendererMixin:
+    """Pickling for objects holding a lazily built matplotlib ``_renderer``, which must not
+    travel with a pickle (it is rebuilt on the next render)."""
 
     _renderer: Any
-    core: Any
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.core.close()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -357,7 +350,21 @@ class RenderedEnvMixin:
         self.__dict__.update(state)
 
 
+class RenderedEnvMixin(PicklableRendererMixin):
+    """``close`` and pickling shared by the single environments, each holding a numerical
+    ``core`` and a renderer."""
+
+    core: Any
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.core.close()
+
+
 __all__ = [
+    "PicklableRendererMixin",
     "DEFAULT_DELTA_V",
     "DEFAULT_PULSE_DURATION",
     "DEFAULT_TARGET_PEDAL_FORCE",

@@ -55,7 +55,7 @@ def _mode(value: Any) -> AutoresetMode:
                          f"{value!r}") from None
 
 
-class _NativeVectorEnv(VectorEnv):
+class _NativeVectorEnv(_common.PicklableRendererMixin, VectorEnv):
     """Autoreset, seeding and info batching around a ``CrashCore``/``PostureCore``."""
 
     core: Any
@@ -177,14 +177,6 @@ class _NativeVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self.core.close()
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
 
     def __repr__(self) -> str:
         name = type(self).__name__

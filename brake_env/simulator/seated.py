@@ -34,11 +34,13 @@ from brake_env.params import ModelParams
 from brake_env.simulator.derivative import (
     IACT,
     ILCE,
+    N_DIAG,
     N_MUSCLES,
     N_STATE,
     CompiledModel,
     compile_model,
 )
+from brake_env.simulator.integrator import N_PEAKS, N_STATS, integrate
 
 INITIAL_PENETRATION = 0.003
 """Penetration (m) of the contact landmarks in the fitted starting posture."""
@@ -121,6 +123,28 @@ def code_digest() -> str:
     return h.hexdigest()[:12]
 
 
+def absolute_tolerances(params: ModelParams) -> np.ndarray:
+    """Per-component absolute tolerances (30,) of the state, from ``params.integrator``."""
+    it = params.integrator
+    return np.concatenate([np.full(N_COORDS, it.atol_position),
+                           np.full(N_COORDS, it.atol_velocity),
+                           np.full(N_MUSCLES, it.atol_muscle_length),
+                           np.full(N_MUSCLES, it.atol_activation)])
+
+
+def _relax(y: np.ndarray, model: CompiledModel, params: ModelParams) -> int:
+    """Integrate y in place over the seated phase: stimulation at the floor, no pulse, belts
+    unlocked.  Returns the integrator status."""
+    it = params.integrator
+    u = np.full(N_MUSCLES, params.muscles.min_stimulation)
+    empty = np.zeros(0)
+    return integrate(y, 0.0, params.protocol.seated_duration, it.max_step, tuple(model), u, u,
+                     0.0, 0.0, 0.0, 1.0, empty, np.zeros(2), absolute_tolerances(params),
+                     it.rtol, it.max_step, it.min_step, it.max_steps, False, 0.0,
+                     np.zeros(N_PEAKS), np.zeros(N_PEAKS), empty, np.zeros((0, N_STATE)),
+                     np.zeros((0, N_DIAG)), 1.0, np.zeros(N_DIAG), np.zeros(N_STATS))
+
+
 def _cache_file(params: ModelParams) -> Path | None:
     folder = os.environ.get(CACHE_ENV)
     if folder == "":
@@ -135,8 +159,6 @@ def seated_state(params: ModelParams | None = None) -> np.ndarray:
     Computed once per parameter hash; later calls return a copy from memory or from the disk
     cache.  Raises RuntimeError if the relaxed phase itself cannot be integrated.
     """
-    from brake_env.simulator.trial import integrate_phase
-
     params = params or ModelParams()
     key = params.hash
     with _lock:
@@ -153,8 +175,7 @@ def seated_state(params: ModelParams | None = None) -> np.ndarray:
                 pass
         model = compile_model(params)
         y = initial_state(params, model)
-        u = np.full(N_MUSCLES, params.muscles.min_stimulation)
-        status = integrate_phase(y, 0.0, params.protocol.seated_duration, model, params, u, u)
+        status = _relax(y, model, params)
         if status != 0:
             raise RuntimeError(f"the relaxed seated phase failed (status {status}) for "
                                f"parameters {key}")

@@ -43,7 +43,7 @@ from brake_env.simulator.integrator import (
     STATUS_OK,
     integrate,
 )
-from brake_env.simulator.seated import seated_state
+from brake_env.simulator.seated import absolute_tolerances, seated_state
 
 PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
                     "hat_com_height")
@@ -154,11 +154,8 @@ class _Setup:
         self.model: CompiledModel = compile_model(params)
         self.model_tuple = tuple(self.model)
         self.seated = seated_state(params)
-        it = params.integrator
-        self.atol = np.concatenate([np.full(9, it.atol_position), np.full(9, it.atol_velocity),
-                                    np.full(6, it.atol_muscle_length),
-                                    np.full(6, it.atol_activation)])
-        dt = it.pulse_sample_dt
+        self.atol = absolute_tolerances(params)
+        dt = params.integrator.pulse_sample_dt
         n = int(math.floor(pulse.duration / dt)) + 1
         grid = np.arange(n) * dt
         self.pulse_dt = dt
@@ -169,21 +166,6 @@ class _Setup:
         self.t_ramp_end = pr.seated_duration + pr.ramp_duration
         self.t_impact = pr.impact_time
         self.t_end = pr.impact_time + pulse.duration + pr.crash_margin
-
-
-def integrate_phase(y: np.ndarray, t0: float, t1: float, model: CompiledModel,
-                    params: ModelParams, u_from: np.ndarray, u_to: np.ndarray,
-                    ramp: tuple[float, float] = (0.0, 0.0)) -> int:
-    """Integrate y in place over [t0, t1] with no pulse and unlocked belts; returns the status."""
-    it = params.integrator
-    atol = np.concatenate([np.full(9, it.atol_position), np.full(9, it.atol_velocity),
-                           np.full(6, it.atol_muscle_length), np.full(6, it.atol_activation)])
-    empty = np.zeros(0)
-    return integrate(y, t0, t1, it.max_step, tuple(model), u_from, u_to, ramp[0], ramp[1], 0.0,
-                     1.0, empty, np.zeros(2), atol, it.rtol, it.max_step, it.min_step,
-                     it.max_steps, False, 0.0, np.zeros(N_PEAKS), np.zeros(N_PEAKS), empty,
-                     np.zeros((0, N_STATE)), np.zeros((0, N_DIAG)), 1.0, np.zeros(N_DIAG),
-                     np.zeros(N_STATS))
 
 
 def belt_rest_lengths(y: np.ndarray, model: CompiledModel, slack: float) -> np.ndarray:
