@@ -1,0 +1,105 @@
+"""Fixed-seed rollouts of both environments (single and vector), canonicalised for exact
+comparison: the record that a refactor must reproduce bit for bit.
+
+``python tests/golden_rollouts.py`` rewrites ``tests/data/golden_rollouts.json.gz``; do that only
+when a change is *meant* to alter the environments' numbers, and say so in the commit.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import brake_env  # noqa: F401  (registers the environments)
+
+GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts.json.gz"
+
+
+def canonical(value: Any) -> Any:
+    """A JSON-able copy of ``value`` in which every float keeps its exact bits (repr round-trips;
+    NaN and infinities become strings) and arrays, tuples and numpy scalars become lists and
+    Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): canonical(v) for k, v in sorted(value.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(value, np.ndarray):
+        return {"dtype": str(value.dtype), "shape": list(value.shape),
+                "data": [canonical(v) for v in value.ravel().tolist()]}
+    if isinstance(value, list | tuple):
+        return [canonical(v) for v in value]
+    if isinstance(value, np.generic):
+        return canonical(value.item())
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    raise TypeError(f"cannot canonicalise {type(value).__name__}")
+
+
+def _single(env_id: str, seed: int, episodes: int, kwargs: dict[str, Any],
+            options: dict[str, Any] | None = None) -> list[Any]:
+    env = gym.make(env_id, **kwargs).unwrapped
+    rng = np.random.default_rng(seed)
+    out = []
+    for ep in range(episodes):
+        obs, info = env.reset(seed=seed + ep, options=options)
+        steps = [{"obs": obs, "info": info}]
+        while True:
+            action = rng.uniform(-1.0, 1.0, 6).astype(np.float32)
+            obs, reward, term, trunc, info = env.step(action)
+            steps.append({"obs": obs, "reward": reward, "terminated": term,
+                          "truncated": trunc, "info": info})
+            if term or trunc:
+                break
+        out.append(steps)
+    env.close()
+    return out
+
+
+def _vector(env_id: str, num_envs: int, seed: int, n_steps: int, kwargs: dict[str, Any]
+            ) -> list[Any]:
+    venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                        num_threads=2, **kwargs)
+    rng = np.random.default_rng(seed)
+    obs, info = venv.reset(seed=seed)
+    steps = [{"obs": obs, "info": info}]
+    for _ in range(n_steps):
+        actions = rng.uniform(-1.0, 1.0, (num_envs, 6)).astype(np.float32)
+        obs, reward, term, trunc, info = venv.step(actions)
+        steps.append({"obs": obs, "reward": reward, "terminated": term, "truncated": trunc,
+                      "info": info})
+    venv.close()
+    return steps
+
+
+def rollouts() -> dict[str, Any]:
+    """Every recorded rollout, canonicalised."""
+    crash_fast = {"time_to_impact_range": (0.2, 0.4)}
+    return canonical({
+        "posture_single": _single("BrakePosture-v0", 0, 3, {}),
+        "posture_random_context": _single("BrakePosture-v0", 10, 2, {"randomize_context": True}),
+        "posture_vector": _vector("BrakePosture-v0", 3, 20, 3, {}),
+        "crash_single": _single("BrakeCrash-v0", 0, 2, crash_fast),
+        "crash_random_context": _single("BrakeCrash-v0", 30, 1,
+                                        {**crash_fast, "randomize_context": True,
+                                         "neural_delay": 0.025}),
+        "crash_vector": _vector("BrakeCrash-v0", 3, 40, 60, crash_fast),
+    })
+
+
+def main() -> int:
+    GOLDEN_PATH.parent.mkdir(parents=True, exist_ok=True)
+    with gzip.open(GOLDEN_PATH, "wt", encoding="utf-8") as f:
+        json.dump(rollouts(), f, separators=(",", ":"))
+    print(f"wrote {GOLDEN_PATH} ({GOLDEN_PATH.stat().st_size} bytes)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
