@@ -10,8 +10,9 @@ state derivative (:mod:`brake_env.simulator`).
 """
 
 import brake_env.envs  # noqa: F401  (registers BrakePosture-v0 and BrakeCrash-v0)
-from brake_env.model.pulse import CrashPulse, PulseFileError, half_sine_pulse, load_pulse
+from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
+from brake_env.pulse_files import PulseFileError, load_pulse
 from brake_env.simulator.seated import seated_state
 from brake_env.simulator.trial import TrialRecord, TrialResult, simulate_trial, simulate_trials
 

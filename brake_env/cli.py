@@ -112,7 +112,7 @@ def load_params_file(path: str | None) -> Any:
 def load_pulse_file(path: str | None, units: str = "g") -> Any:
     """The crash pulse of a CSV/EV5 file (the default half-sine for None); warnings (e.g. an
     unexpected delta-v) go to stderr as ``brake-env: warning: ...``."""
-    from brake_env.model.pulse import PulseFileError, load_pulse
+    from brake_env.pulse_files import PulseFileError, load_pulse
 
     if path is None:
         return None

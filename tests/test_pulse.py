@@ -1,4 +1,5 @@
-"""Tests of brake_env.model.pulse: crash pulses, SAE J211 CFC filter, CSV and NHTSA EV5 readers."""
+"""Tests of brake_env.model.pulse (crash pulses) and brake_env.pulse_files (SAE J211 CFC filter,
+CSV and NHTSA EV5 readers)."""
 
 from __future__ import annotations
 
@@ -14,14 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from brake_env.model.pulse import (
-    DEFAULT_DELTA_V,
-    STANDARD_GRAVITY,
-    CrashPulse,
+from brake_env.model.pulse import DEFAULT_DELTA_V, STANDARD_GRAVITY, CrashPulse, half_sine_pulse
+from brake_env.pulse_files import (
     DeltaVWarning,
     PulseFileError,
     cfc_filter,
-    half_sine_pulse,
     load_csv_pulse,
     load_ev5_pulse,
     load_pulse,
