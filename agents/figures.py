@@ -20,12 +20,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
-from agents.regression import (
-    CALCANEAL_FRACTURE_THRESHOLD_N,
-    DOMAIN,
-    OUTPUTS,
-    RiskMap,
-)
+from brake_env.injury import CALCANEAL_FRACTURE_THRESHOLD_N
+from brake_env.risk import DOMAIN, OUTPUTS, RiskMap
 
 __all__ = [
     "KUPPA_50_PERCENT_N",

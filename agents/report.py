@@ -11,7 +11,7 @@
     DIR/tables/coefficients.csv   our coefficients and standard errors beside Table 4's
     DIR/tables/injury.csv         dorsiflexion > 45 deg, forces beyond the references, Kuppa risk
     DIR/tables/peak_times.csv     when the peaks occur after impact
-    DIR/risk_map_fit.json         our fitted risk map (agents.regression.RiskMap.to_dict())
+    DIR/risk_map_fit.json         our fitted risk map (brake_env.risk.RiskMap.to_dict())
     DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality
 
 Standard deviations are sample SDs (ddof = 1).  Means of forces are over the crashed, stable trials
@@ -30,16 +30,18 @@ import numpy as np
 import pandas as pd
 
 from agents.baseline import STUDY, StudyError, read_trials
-from agents.regression import (
+from agents.regression import fit
+from brake_env.injury import (
     CALCANEAL_FRACTURE_THRESHOLD_N,
+    DORSIFLEXION_INJURY_DEG,
+    ankle_injury_probability,
+)
+from brake_env.risk import (
     COEFFICIENT_NAMES,
     DOMAIN,
-    DORSIFLEXION_INJURY_DEG,
     OUTPUTS,
     PAPER_SOURCE,
     RiskMap,
-    ankle_injury_probability,
-    fit,
     paper_risk_map,
 )
 

@@ -21,6 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
+from brake_env.injury import DORSIFLEXION_INJURY_DEG
 from brake_env.model.body import segment_points
 from brake_env.model.cabin import SURF_AX, SURF_AY, SURF_LENGTH, SURF_TX, SURF_TY, surface_table
 from brake_env.params import ModelParams
@@ -38,9 +39,6 @@ FORCE_SERIES = (
     ("pedal_force", "pedal force", "tab:blue"),
 )
 """(diagnostic name, legend label, colour) of the force panel."""
-
-DORSIFLEXION_INJURY_DEG = 45.0
-"""Dorsiflexion associated with ankle injury (Begeman & Prasad 1990, SPEC section 8)."""
 
 
 def _lighter(color: Any, amount: float = 0.55) -> tuple[float, float, float]:

@@ -170,7 +170,8 @@ def test_posture_pinned_pulse_matches_simulate_trial_with_that_pulse():
 
 
 def test_summary_has_trial_fields_prediction_and_risks():
-    from agents.regression import ankle_injury_probability, paper_risk_map
+    from brake_env.injury import ankle_injury_probability
+    from brake_env.risk import paper_risk_map
 
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)

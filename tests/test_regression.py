@@ -1,4 +1,5 @@
-"""Tests of agents.regression: Eq. 2 design, Table 4 map, OLS fit, flags and injury references."""
+"""Tests of the Eq. 2 risk map: design and Table 4 map (brake_env.risk), OLS fit
+(agents.regression), flags and injury references (brake_env.injury)."""
 
 from __future__ import annotations
 
@@ -10,16 +11,18 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from agents.regression import (
+from agents.regression import fit
+from brake_env.injury import (
     CALCANEAL_FRACTURE_THRESHOLD_N,
-    COEFFICIENT_NAMES,
     DORSIFLEXION_INJURY_DEG,
+    ankle_injury_probability,
+)
+from brake_env.risk import (
+    COEFFICIENT_NAMES,
     OUTPUTS,
     ForceFit,
     RiskMap,
-    ankle_injury_probability,
     design_matrix,
-    fit,
     paper_risk_map,
 )
 

@@ -17,9 +17,10 @@ from matplotlib.image import imread
 
 from agents.baseline import run_study
 from agents.figures import risk_map_figure
-from agents.regression import COEFFICIENT_NAMES, OUTPUTS, fit, paper_risk_map
+from agents.regression import fit
 from agents.report import paper_style, write_report
 from brake_env.cli import main
+from brake_env.risk import COEFFICIENT_NAMES, OUTPUTS, paper_risk_map
 
 N = 150
 
