@@ -472,54 +472,6 @@ register_command("report", "write report.md, CSVs and figures of a finished stud
 
 
 # ---------------------------------------------------------------------------------------------
-# entry point
-# ---------------------------------------------------------------------------------------------
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from brake_env import __version__
-
-    parser = _Parser(prog=PROG, description="Braking driver in a frontal car crash "
-                     "(Hardin, Su & van den Bogert 2004).")
-    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
-    for name, cmd in COMMANDS.items():
-        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
-        cmd.add_arguments(p)
-        p.set_defaults(_run=cmd.run)
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 ok, 2 bad input, 1 internal error)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        parser = build_parser()
-        try:
-            args = parser.parse_args(argv)
-        except SystemExit as exc:  # --help / --version
-            return exc.code if isinstance(exc.code, int) else EXIT_OK
-        return int(args._run(args))
-    except CliError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # last resort: a message, not a traceback
-        if os.environ.get(TRACEBACK_ENV):
-            traceback.print_exc()
-        print(f"{PROG}: error: internal error: {type(exc).__name__}: {exc} "
-              f"(set {TRACEBACK_ENV}=1 for the traceback)", file=sys.stderr)
-        return EXIT_INTERNAL
-
-
-if __name__ == "__main__":
-    sys.exit(main())
-
-
-# ---------------------------------------------------------------------------------------------
 # demo
 # ---------------------------------------------------------------------------------------------
 
@@ -583,3 +535,57 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 register_command("demo", "run every layer end to end: a trial, a small study and report, an "
                  "RL environment episode", _add_demo_arguments, _run_demo)
+
+
+# ---------------------------------------------------------------------------------------------
+# entry point
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from brake_env import __version__
+
+    parser = _Parser(prog=PROG, description="Braking driver in a frontal car crash "
+                     "(Hardin, Su & van den Bogert 2004).")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, cmd in COMMANDS.items():
+        p = sub.add_parser(name, help=cmd.help, description=cmd.help)
+        cmd.add_arguments(p)
+        p.set_defaults(_run=cmd.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 2 bad input, 1 internal error)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help / --version
+            return exc.code if isinstance(exc.code, int) else EXIT_OK
+        return int(args._run(args))
+    except CliError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # last resort: a message, not a traceback
+        if os.environ.get(TRACEBACK_ENV):
+            traceback.print_exc()
+        print(f"{PROG}: error: internal error: {type(exc).__name__}: {exc} "
+              f"(set {TRACEBACK_ENV}=1 for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    # ``python -m brake_env.cli`` executes this file as ``__main__``. Calling main() of the
+    # imported module ``brake_env.cli`` instead (executed to the end on import, and the one the
+    # ``brake-env`` console script and other modules' register_command() calls use) makes every
+    # command count, wherever it is registered and wherever this guard stands.
+    from brake_env.cli import main as _main
+
+    sys.exit(_main())

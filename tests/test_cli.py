@@ -57,6 +57,18 @@ def test_help_exits_zero(capsys):
     assert "--stimulation" in out and all(name in out for name in MUSCLE_NAMES[:3])
 
 
+def test_module_help_lists_every_command():
+    # ``python -m brake_env.cli`` runs the file as __main__; every command must be registered
+    # by then, including those defined below the entry point functions (demo once was not).
+    proc = subprocess.run([sys.executable, "-m", "brake_env.cli", "--help"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    listed = {line.split()[0] for line in proc.stdout.splitlines()
+              if line.startswith("    ") and line.split()}
+    assert {"simulate", "params", "study", "report", "demo"} <= listed, proc.stdout
+    assert set(COMMANDS) <= listed
+
+
 def test_simulate_table_and_plot(tmp_path, capsys):
     png = tmp_path / "trial.png"
     assert main(["simulate", "--stimulation", *U, "--plot", str(png)]) == 0
