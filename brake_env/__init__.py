@@ -9,14 +9,18 @@ state derivative (:mod:`brake_env.simulator`).
 >>> result.pre_impact["pedal_force"], result.peaks["F_AJ"]  # doctest: +SKIP
 """
 
-import brake_env.envs  # noqa: F401  (registers BrakePosture-v0 and BrakeCrash-v0)
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.pulse_files import PulseFileError, load_pulse
+from brake_env.registration import register_envs
 from brake_env.simulator.seated import seated_state
 from brake_env.simulator.trial import TrialRecord, TrialResult, simulate_trial, simulate_trials
 
 __version__ = "0.1.0"
+
+# BrakePosture-v0 and BrakeCrash-v0, by entry-point strings: gymnasium imports the environment
+# modules (and their rendering) only when an environment is made.
+register_envs()
 
 __all__ = [
     "MUSCLE_NAMES",

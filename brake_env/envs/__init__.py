@@ -1,4 +1,6 @@
-"""Gymnasium environments of the braking driver in a frontal crash (registered on import).
+"""Gymnasium environments of the braking driver in a frontal crash.
+
+The ids are registered by :mod:`brake_env.registration` (``import brake_env`` is enough).
 
 - ``BrakePosture-v0`` (:class:`~brake_env.envs.posture.BrakePostureEnv`): choose the six
   stimulations of the publication's braking protocol in one step.
@@ -14,28 +16,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from gymnasium.envs.registration import register, registry
-
 from brake_env.envs.crash import BrakeCrashEnv
 from brake_env.envs.posture import BrakePostureEnv
 from brake_env.envs.rendering import SlowMotionRecordVideo
 from brake_env.envs.vector import BrakeCrashVectorEnv, BrakePostureVectorEnv
+from brake_env.registration import ENV_IDS, register_envs
 
-ENV_IDS = ("BrakePosture-v0", "BrakeCrash-v0")
-
-
-def _register() -> None:
-    if "BrakePosture-v0" not in registry:
-        register(id="BrakePosture-v0", entry_point="brake_env.envs.posture:BrakePostureEnv",
-                 vector_entry_point="brake_env.envs.vector:BrakePostureVectorEnv",
-                 nondeterministic=False)
-    if "BrakeCrash-v0" not in registry:
-        register(id="BrakeCrash-v0", entry_point="brake_env.envs.crash:BrakeCrashEnv",
-                 vector_entry_point="brake_env.envs.vector:BrakeCrashVectorEnv",
-                 nondeterministic=False)
-
-
-_register()
+# Importing brake_env (the parent package) has registered the ids already; the call covers a
+# registry that was cleared in between, and is a no-op otherwise.
+register_envs()
 
 
 def __getattr__(name: str) -> Any:
