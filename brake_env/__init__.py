@@ -9,6 +9,9 @@ state derivative (:mod:`brake_env.simulator`).
 >>> result.pre_impact["pedal_force"], result.peaks["F_AJ"]  # doctest: +SKIP
 """
 
+import importlib
+from typing import Any
+
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.pulse_files import PulseFileError, load_pulse
@@ -21,6 +24,15 @@ __version__ = "0.1.0"
 # BrakePosture-v0 and BrakeCrash-v0, by entry-point strings: gymnasium imports the environment
 # modules (and their rendering) only when an environment is made.
 register_envs()
+
+
+def __getattr__(name: str) -> Any:
+    # ``brake_env.envs`` is not imported by ``import brake_env`` (it pulls in the vector envs and
+    # rendering), yet ``brake_env.envs.BrakeCrashEnv`` after ``import brake_env`` keeps working.
+    if name == "envs":
+        return importlib.import_module("brake_env.envs")
+    raise AttributeError(f"module 'brake_env' has no attribute {name!r}")
+
 
 __all__ = [
     "MUSCLE_NAMES",

@@ -44,6 +44,16 @@ def test_import_is_light_and_registers_both_ids():
     assert set(ENV_IDS) <= set(found["ids"])
 
 
+def test_envs_attribute_imports_the_environment_package():
+    found = _run(
+        "import json, sys\n"
+        "import brake_env\n"
+        "name = brake_env.envs.BrakeCrashEnv.__name__\n"
+        "print(json.dumps({'name': name, 'loaded': 'brake_env.envs.crash' in sys.modules}))\n"
+    )
+    assert found == {"name": "BrakeCrashEnv", "loaded": True}
+
+
 def test_make_and_make_vec_after_only_import_brake_env():
     found = _run(
         "import json\n"
