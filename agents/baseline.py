@@ -26,7 +26,7 @@ Layout of ``DIR``:
     inside :func:`brake_env.simulate_trials`), updated after every chunk.
 ``trials.parquet``
     The complete table, one row per set in order: index and ``trial`` column 0..N-1, then the
-    columns of :func:`brake_env.simulator.trial.trial_columns`.  Written with fixed pyarrow
+    columns of :func:`brake_env.simulator.protocol.result_columns`.  Written with fixed pyarrow
     settings and no timestamps: the same arguments give the same bytes.
 ``study.json``
     Parameter record and hash, pulse, seed, counts, versions and timing (this run and in total).
@@ -61,13 +61,8 @@ import pyarrow.parquet as pq
 
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
-from brake_env.simulator.trial import (
-    REJECTION_REASONS,
-    STIMULATION_COLUMNS,
-    pulse_key,
-    simulate_trials,
-    trial_columns,
-)
+from brake_env.simulator.protocol import REJECTION_REASONS, STIMULATION_COLUMNS, result_columns
+from brake_env.simulator.trial import pulse_key, simulate_trials
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -127,8 +122,8 @@ def draw_stimulations(n: int, seed: int) -> np.ndarray:
 
 
 def study_columns() -> list[str]:
-    """Columns of ``trials.parquet``: ``trial`` then :func:`trial_columns`."""
-    return ["trial", *trial_columns()]
+    """Columns of ``trials.parquet``: ``trial`` then :func:`result_columns`."""
+    return ["trial", *result_columns()]
 
 
 def read_trials(study_dir: str | os.PathLike[str]) -> pd.DataFrame:

@@ -123,14 +123,3 @@ def fit(trials: pd.DataFrame, accepted_only: bool = True) -> RiskMap:
             df_resid=float(result.df_resid),
         )
     return RiskMap(fits=fits, source=f"fit to {n_obs} trials")
-
-
-# TRANSITIONAL (issue 7): brake_env.envs._common.risk_functions() still imports these four names
-# from here. They are not part of this module's API (not in __all__); delete this block once
-# _common imports them from brake_env.risk / brake_env.injury.
-from brake_env.injury import (  # noqa: E402, F401
-    CALCANEAL_FRACTURE_THRESHOLD_N,
-    DORSIFLEXION_INJURY_DEG,
-    ankle_injury_probability,
-)
-from brake_env.risk import paper_risk_map  # noqa: E402, F401

@@ -24,7 +24,6 @@ import numpy as np
 from gymnasium.utils.performance import benchmark_init, benchmark_step, benchmark_vector_step
 
 import brake_env.envs  # noqa: F401  (registers the environments)
-from brake_env.simulator.batch import I_EVALS, I_IMPACTED
 
 
 def crash_step_costs(episodes: int = 5) -> dict[str, float]:
@@ -38,15 +37,15 @@ def crash_step_costs(episodes: int = 5) -> dict[str, float]:
         env.reset(seed=ep)
         env.action_space.seed(ep)
         while True:
-            e0 = env.core.I[0, I_EVALS]
+            e0 = env.core.rows.evaluations[0]
             t0 = time.perf_counter()
             _, _, term, _, _ = env.step(env.action_space.sample())
             dt = time.perf_counter() - t0
             if term:
                 break
-            phase = int(env.core.I[0, I_IMPACTED])
+            phase = int(env.core.rows.impacted[0])
             cost[phase].append(dt * 1e6)
-            evals[phase].append(env.core.I[0, I_EVALS] - e0)
+            evals[phase].append(env.core.rows.evaluations[0] - e0)
     return {"pre_impact_us": float(np.mean(cost[0])), "crash_us": float(np.mean(cost[1])),
             "pre_impact_evals": float(np.mean(evals[0])), "crash_evals": float(np.mean(evals[1])),
             "pre_impact_steps_per_episode": len(cost[0]) / episodes,

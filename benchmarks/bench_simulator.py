@@ -29,7 +29,8 @@ from brake_env.simulator.derivative import (
     make_workspace,
     state_derivative,
 )
-from brake_env.simulator.trial import _setup, belt_rest_lengths, simulate_trial, simulate_trials
+from brake_env.simulator.protocol import belt_rest_lengths
+from brake_env.simulator.trial import simulate_trial, simulate_trials, trial_setup
 
 STIMULATION = np.array([0.2, 0.1, 0.1, 0.6, 0.3, 0.3])
 
@@ -41,8 +42,8 @@ def _derivative_loop(n, y, u, belts, model, ws, ydot, diag, M, damping, jac):
 
 
 def bench_derivative(n: int = 200_000) -> float:
-    setup = _setup(None, None)
-    args = (setup.seated.copy(), STIMULATION, np.zeros(2), setup.model_tuple, make_workspace(),
+    setup = trial_setup(None, None)
+    args = (setup.seated.copy(), STIMULATION, np.zeros(2), setup.model, make_workspace(),
             np.zeros(N_STATE), np.zeros(N_DIAG), np.zeros((N_COORDS, N_COORDS)),
             np.zeros((N_COORDS, N_COORDS)), np.zeros(N_JAC))
     _derivative_loop(10, *args)
@@ -72,28 +73,29 @@ def bench_batch(n: int) -> float:
 def bench_radau() -> float:
     """Wall time (s) of the same braking + crash with scipy's Radau (rtol 1e-3, as ours)."""
     params = ModelParams()
-    setup = _setup(params, None)
+    setup = trial_setup(params, None)
+    pr = setup.protocol
     model = setup.model
     u_min = params.muscles.min_stimulation
 
     def braking(t, y):
-        w = min(max((t - setup.t_seated) / (setup.t_ramp_end - setup.t_seated), 0.0), 1.0)
+        w = min(max((t - pr.t_seated) / (pr.t_ramp_end - pr.t_seated), 0.0), 1.0)
         return brake_env.simulator.derivative.evaluate(
             y, u_min + w * (STIMULATION - u_min), params, model=model)[0]
 
     t0 = time.perf_counter()
-    sol = solve_ivp(braking, (setup.t_seated, setup.t_impact), setup.seated.copy(),
-                    method="Radau", rtol=params.integrator.rtol, atol=setup.atol)
+    sol = solve_ivp(braking, (pr.t_seated, pr.t_impact), setup.seated.copy(),
+                    method="Radau", rtol=params.integrator.rtol, atol=pr.braking.atol)
     y = sol.y[:, -1]
     belts = belt_rest_lengths(y, model, 0.0)
 
     def crash(t, y):
         return brake_env.simulator.derivative.evaluate(
-            y, STIMULATION, params, setup.pulse_model.acceleration_at(t - setup.t_impact),
+            y, STIMULATION, params, setup.pulse.acceleration_at(t - pr.t_impact),
             belts, model=model)[0]
 
-    solve_ivp(crash, (setup.t_impact, setup.t_end), y, method="Radau",
-              rtol=params.integrator.rtol, atol=setup.atol,
+    solve_ivp(crash, (pr.t_impact, setup.t_end), y, method="Radau",
+              rtol=params.integrator.rtol, atol=pr.braking.atol,
               max_step=params.integrator.max_step_crash)
     return time.perf_counter() - t0
 

@@ -3,6 +3,7 @@ hooks (neural delay, impact, instability) and the equality with simulate_trial."
 
 from __future__ import annotations
 
+import dataclasses
 import pickle
 import warnings
 
@@ -336,11 +337,11 @@ def test_crash_hidden_time_to_impact():
 
 
 def test_crash_unstable_integration_terminates_with_penalty_and_finite_obs():
-    from brake_env.simulator.batch import C_MAX_STEPS
-
     env = gym.make("BrakeCrash-v0", unstable_penalty=42.0).unwrapped
     obs, _ = env.reset(seed=0)
-    env.core.C[C_MAX_STEPS] = 3          # the integrator gives up: "too many steps"
+    protocol = env.core.protocol
+    # The integrator gives up: "too many steps".
+    env.core.protocol = protocol._replace(braking=protocol.braking._replace(max_steps=3))
     obs, r, term, trunc, info = env.step(to_action(BRAKE))
     assert term and info["unstable"]
     assert r == -42.0 and info["reward_unstable"] == -42.0
@@ -352,7 +353,9 @@ def test_crash_unstable_integration_terminates_with_penalty_and_finite_obs():
 
 def test_posture_unstable_integration_is_flagged():
     env = gym.make("BrakePosture-v0").unwrapped
-    env.core.max_steps = 3
+    setup = env.core.scenario.setup
+    env.core.scenario.setup = dataclasses.replace(setup, protocol=setup.protocol._replace(
+        braking=setup.protocol.braking._replace(max_steps=3)))
     env.reset(seed=0)
     obs, r, term, _, info = env.step(to_action(BRAKE))
     assert term and info["unstable"] and r == -100.0

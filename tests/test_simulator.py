@@ -12,8 +12,9 @@ import brake_env
 from brake_env.model.body import mechanical_energy
 from brake_env.params import ModelParams
 from brake_env.simulator.derivative import N_STATE, compile_model, evaluate
+from brake_env.simulator.protocol import belt_rest_lengths
 from brake_env.simulator.seated import initial_state
-from brake_env.simulator.trial import _setup, belt_rest_lengths, simulate_trial, simulate_trials
+from brake_env.simulator.trial import simulate_trial, simulate_trials, trial_setup
 
 STIMULATION = [0.2, 0.1, 0.1, 0.6, 0.3, 0.3]
 PRE = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
@@ -92,36 +93,37 @@ def test_converged_when_tolerances_and_steps_are_halved():
 
 def test_agrees_with_scipy_radau_reference():
     params = ModelParams()
-    setup = _setup(params, None)
+    setup = trial_setup(params, None)
+    pr = setup.protocol
     model = setup.model
     u_target = np.asarray(STIMULATION)
     u_min = params.muscles.min_stimulation
-    pulse = setup.pulse_model
+    pulse = setup.pulse
 
     def braking(t, y):
-        w = min(max((t - setup.t_seated) / (setup.t_ramp_end - setup.t_seated), 0.0), 1.0)
+        w = min(max((t - pr.t_seated) / (pr.t_ramp_end - pr.t_seated), 0.0), 1.0)
         u = u_min + w * (np.maximum(u_target, u_min) - u_min)
         return evaluate(y, u, params, model=model)[0]
 
     y = setup.seated.copy()
-    sol = solve_ivp(braking, (setup.t_seated, setup.t_impact), y, method="Radau", rtol=1e-7,
+    sol = solve_ivp(braking, (pr.t_seated, pr.t_impact), y, method="Radau", rtol=1e-7,
                     atol=1e-9)
     y_impact = sol.y[:, -1]
     _, diag, _ = evaluate(y_impact, u_target, params, model=model)
     belts = belt_rest_lengths(y_impact, model, 0.0)
 
     def crash(t, y):
-        accel = pulse.acceleration_at(t - setup.t_impact)
+        accel = pulse.acceleration_at(t - pr.t_impact)
         return evaluate(y, u_target, params, vehicle_accel=accel, belt_rest=belts,
                         model=model)[0]
 
-    ts = np.linspace(setup.t_impact, setup.t_end, 1501)
-    sol2 = solve_ivp(crash, (setup.t_impact, setup.t_end), y_impact, method="Radau", rtol=1e-7,
+    ts = np.linspace(pr.t_impact, setup.t_end, 1501)
+    sol2 = solve_ivp(crash, (pr.t_impact, setup.t_end), y_impact, method="Radau", rtol=1e-7,
                      atol=1e-9, t_eval=ts)
     assert sol2.success
     peaks = dict.fromkeys(PEAKS, 0.0)
     for k in range(sol2.y.shape[1]):
-        accel = pulse.acceleration_at(sol2.t[k] - setup.t_impact)
+        accel = pulse.acceleration_at(sol2.t[k] - pr.t_impact)
         d = evaluate(sol2.y[:, k], u_target, params, vehicle_accel=accel, belt_rest=belts,
                      model=model)[1]
         for name in PEAKS:

@@ -9,93 +9,56 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from brake_env.envs import _common
-from brake_env.envs._common import (
-    DEFAULT_DELTA_V_RANGE,
-    DEFAULT_PULSE_DURATION_RANGE,
-    DEFAULT_TARGET_PEDAL_FORCE,
-    DEFAULT_TARGET_PEDAL_FORCE_RANGE,
-    Scenario,
-    ThreadRunner,
-)
-from brake_env.model.pulse import CrashPulse
-from brake_env.params import MUSCLE_NAMES, ModelParams
-from brake_env.simulator import batch
-from brake_env.simulator.batch import (
-    I_DONE,
-    I_IMPACTED,
-    I_K,
-    I_STATUS,
+from brake_env.envs.actions import action_space, to_stimulation
+from brake_env.envs.closed_loop import (
     N_OBS_RAW,
     N_TERMS,
-    S_BELT,
-    S_DIAG,
-    S_DIAG_IMPACT,
-    S_H,
-    S_HIST,
-    S_PEAK,
-    S_PEAK_T,
-    S_REPORTED,
-    S_T_END,
-    S_T_IMPACT,
-    S_TARGET,
-    S_U,
-    S_Y,
-    S_Y_IMPACT,
-    TERM_NAMES,
+    OBS_TIME_TO_IMPACT,
+    ControlTiming,
+    ObservationScale,
+    allocate_episodes,
+    observe_rows,
+    step_rows,
 )
-from brake_env.simulator.derivative import (
-    D_ACCEL,
-    D_BF,
-    D_HAT_HEIGHT,
-    D_HD,
-    N_DIAG,
-    N_MUSCLES,
-    N_STATE,
-    evaluate,
+from brake_env.envs.config import MAX_TIME_TO_IMPACT, CrashConfig, check_number
+from brake_env.envs.rendering import FrameRecorder, Snapshot
+from brake_env.envs.rewards import CRASH_TERMS, reward_weights
+from brake_env.envs.scenario import (
+    CONTEXT_OPTIONS,
+    Context,
+    PulseTable,
+    Scenario,
+    check_reset_options,
 )
+from brake_env.envs.summary import episode_summary
+from brake_env.model.pulse import CrashPulse
+from brake_env.params import COORDINATE_NAMES, MUSCLE_NAMES, ModelParams
+from brake_env.simulator.derivative import D_ACCEL, D_BF, D_HAT_HEIGHT, D_HD, N_MUSCLES, evaluate
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES
-from brake_env.simulator.trial import pre_impact_variables
+from brake_env.simulator.protocol import crash_end_time, pre_impact_variables
+from brake_env.simulator.runner import ThreadRunner
 
-DEFAULT_CONTROL_FREQUENCY = 100.0
-"""Control steps per second (Hz)."""
-DEFAULT_NEURAL_DELAY = 0.030
-"""Delay (s) between an action and its arrival at the muscles."""
-DEFAULT_TIME_TO_IMPACT_RANGE = (0.5, 1.5)
-"""Range (s after braking onset) of the uniformly drawn impact time."""
-MAX_TIME_TO_IMPACT = 5.0
-"""Latest accepted impact time (s after braking onset)."""
-DEFAULT_RENDER_CRASH_SUBSTEPS = 10
-"""Frames per control step during the crash with ``render_mode="rgb_array_list"``."""
+RESET_OPTIONS = ("time_to_impact", *CONTEXT_OPTIONS)
+"""``reset(options=...)`` keys of BrakeCrash-v0."""
 
-DEFAULT_CRASH_WEIGHTS = {
-    "tracking": 5.0,
-    "calcaneal": 1.0,
-    "ankle": 1.0,
-    "effort": 0.1,
-    "braking": 10.0,
-    "posture": 5.0,
-}
-DEFAULT_UNSTABLE_PENALTY = 100.0
-
-# (name, unit, offset, multiplier, low, high) of the raw observation entries: obs = clip((raw -
-# offset) * multiplier, low, high).
-_COORD = ("x_hip", "y_hip", "theta_hat", "theta_hip_r", "theta_knee_r", "theta_ankle_r",
-          "theta_hip_l", "theta_knee_l", "theta_ankle_l")
+RECORD_MARGIN = 4
+"""Recorded states per control step beyond the render substeps (the step's ends)."""
 
 
 def observation_table(params: ModelParams) -> list[tuple[str, str, float, float, float, float]]:
-    """Rows (name, unit, offset, multiplier, low, high) of the raw observation (36 entries)."""
+    """Rows (name, unit, offset, multiplier, low, high) of the raw observation (36 entries):
+    obs = clip((raw - offset) x multiplier, low, high)."""
     rows: list[tuple[str, str, float, float, float, float]] = [
         ("x_hip", "m", -0.8, 10.0, -10.0, 10.0),
         ("y_hip", "m", 0.25, 10.0, -10.0, 10.0),
     ]
-    for name in _COORD[2:]:
+    angles = COORDINATE_NAMES[2:]
+    for name in angles:
         rows.append((name, "rad", 0.0, 1.0, -5.0, 5.0))
     rows.append(("v_x_hip", "m/s", 0.0, 0.1, -10.0, 10.0))
     rows.append(("v_y_hip", "m/s", 0.0, 0.1, -10.0, 10.0))
-    for name in _COORD[2:]:
-        rows.append(("omega_" + name[6:], "rad/s", 0.0, 0.1, -10.0, 10.0))
+    for name in angles:
+        rows.append(("omega_" + name[len("theta_"):], "rad/s", 0.0, 0.1, -10.0, 10.0))
     for m in MUSCLE_NAMES:
         rows.append((f"activation_{m}", "1", 0.0, 1.0, 0.0, 1.0))
     for m, fmax in zip(MUSCLE_NAMES, params.muscles.max_force, strict=True):
@@ -108,299 +71,251 @@ def observation_table(params: ModelParams) -> list[tuple[str, str, float, float,
         ("time_to_impact", "s", 0.0, 1.0, -1.0, 10.0),
         ("target_pedal_force", "N", 0.0, 1e-3, 0.0, 2.0),
     ]
-    assert len(rows) == N_OBS_RAW
+    if len(rows) != N_OBS_RAW:
+        raise AssertionError(f"observation table has {len(rows)} rows, expected {N_OBS_RAW}")
     return rows
 
 
-def _weights(names: tuple[str, ...], values: dict[str, Any]) -> dict[str, float]:
-    return {n: _common.check_weight(f"{n}_weight", values[n]) for n in names}
+def _scalar(value: Any) -> Any:
+    """A numpy scalar as the Python number a single environment's info holds."""
+    return value.item() if isinstance(value, np.generic) else value
 
 
 class CrashCore:
-    """N independent BrakeCrash-v0 episodes as rows of the batch kernel's state matrices.
+    """N independent BrakeCrash-v0 episodes as rows of the compiled kernel's
+    :class:`~brake_env.envs.closed_loop.EpisodeRows`.
 
     Both :class:`BrakeCrashEnv` (N = 1) and :class:`~brake_env.envs.vector.BrakeCrashVectorEnv`
-    drive one of these, so single and vector environments share every line of numerics.
+    drive one of these, so single and vector environments share every line of numerics and of
+    the info they report.
     """
 
     def __init__(self, num_envs: int, params: ModelParams | None = None,
-                 pulse: CrashPulse | None = None,
-                 control_frequency: float = DEFAULT_CONTROL_FREQUENCY,
-                 neural_delay: float = DEFAULT_NEURAL_DELAY,
-                 time_to_impact_range: tuple[float, float] = DEFAULT_TIME_TO_IMPACT_RANGE,
-                 target_pedal_force: float = DEFAULT_TARGET_PEDAL_FORCE,
-                 randomize_context: bool = False,
-                 target_pedal_force_range: tuple[float, float] = DEFAULT_TARGET_PEDAL_FORCE_RANGE,
-                 delta_v_range: tuple[float, float] = DEFAULT_DELTA_V_RANGE,
-                 pulse_duration_range: tuple[float, float] = DEFAULT_PULSE_DURATION_RANGE,
-                 tracking_weight: float = DEFAULT_CRASH_WEIGHTS["tracking"],
-                 calcaneal_weight: float = DEFAULT_CRASH_WEIGHTS["calcaneal"],
-                 ankle_weight: float = DEFAULT_CRASH_WEIGHTS["ankle"],
-                 effort_weight: float = DEFAULT_CRASH_WEIGHTS["effort"],
-                 braking_weight: float = DEFAULT_CRASH_WEIGHTS["braking"],
-                 posture_weight: float = DEFAULT_CRASH_WEIGHTS["posture"],
-                 unstable_penalty: float = DEFAULT_UNSTABLE_PENALTY,
-                 observe_time_to_impact: bool = True,
-                 raw_stimulation: bool = False,
-                 num_threads: int | None = None,
-                 render_crash_substeps: int = DEFAULT_RENDER_CRASH_SUBSTEPS,
-                 record: bool = False):
+                 pulse: CrashPulse | None = None, config: CrashConfig | None = None,
+                 num_threads: int | None = None, record: bool = False):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.n = int(num_envs)
-        self.scenario = Scenario(params, pulse, target_pedal_force, randomize_context,
-                                 target_pedal_force_range, delta_v_range, pulse_duration_range)
-        sc = self.scenario
-        p = sc.params
-        self.control_frequency = _common.check_number("control_frequency", control_frequency,
-                                                      0.0, 1e4, open_low=True)
-        self.dt = 1.0 / self.control_frequency
-        self.neural_delay = _common.check_number("neural_delay", neural_delay, 0.0, 1.0)
-        self.time_to_impact_range = _common.check_range(
-            "time_to_impact_range", time_to_impact_range, 0.0, MAX_TIME_TO_IMPACT)
-        weights = _weights(("tracking", "calcaneal", "ankle", "effort", "braking", "posture"), {
-            "tracking": tracking_weight, "calcaneal": calcaneal_weight, "ankle": ankle_weight,
-            "effort": effort_weight, "braking": braking_weight, "posture": posture_weight})
-        self.weights = weights
-        self.unstable_penalty = _common.check_weight("unstable_penalty", unstable_penalty)
-        self.observe_time_to_impact = bool(observe_time_to_impact)
-        self.raw_stimulation = bool(raw_stimulation)
-        self.render_crash_substeps = int(render_crash_substeps)
-        if self.render_crash_substeps < 1:
-            raise ValueError("render_crash_substeps must be >= 1")
+        self.n = n = int(num_envs)
+        self.config = cfg = config if config is not None else CrashConfig()
+        self.scenario = sc = Scenario(params, pulse, cfg)
+        self.raw_stimulation = cfg.raw_stimulation
+        self.dt = cfg.dt
         self.runner = ThreadRunner(num_threads)
-
-        steps = math.floor(self.neural_delay / self.dt + 1e-9)
-        rem = self.neural_delay - steps * self.dt
-        if rem < 1e-12:
-            rem = 0.0
-        self.delay_steps = steps
-        self.hist_len = steps + 2
-        it = p.integrator
-        C = _common.penalty_config(sc, weights)
-        C[batch.C_T0] = p.protocol.seated_duration
-        C[batch.C_DT] = self.dt
-        C[batch.C_DELAY_STEPS] = steps
-        C[batch.C_DELAY_REM] = rem
-        C[batch.C_U_MIN] = sc.u_min
-        C[batch.C_MAX_STEP] = it.max_step
-        C[batch.C_MAX_STEP_CRASH] = it.max_step_crash
-        C[batch.C_MIN_STEP] = it.min_step
-        C[batch.C_MAX_STEPS] = it.max_steps
-        C[batch.C_RTOL] = it.rtol
-        C[batch.C_PULSE_DT] = sc.setup.pulse_dt
-        C[batch.C_W_TRACK] = weights["tracking"]
-        C[batch.C_W_EFFORT] = weights["effort"]
-        C[batch.C_W_CF] = weights["calcaneal"]
-        C[batch.C_W_AJ] = weights["ankle"]
-        C[batch.C_UNSTABLE_PENALTY] = self.unstable_penalty
-        C[batch.C_OBS_TTI] = 1.0 if self.observe_time_to_impact else 0.0
-        C[batch.C_HIST_LEN] = self.hist_len
-        C[batch.C_REC_DT] = self.dt / self.render_crash_substeps
-        C[batch.C_BELT_SLACK] = p.belts.slack
-        self.C = C
-        self.model = sc.setup.model_tuple
-        self.atol = sc.setup.atol
-        table = observation_table(p)
+        delay_steps = math.floor(cfg.neural_delay / self.dt + 1e-9)
+        remainder = cfg.neural_delay - delay_steps * self.dt
+        if remainder < 1e-12:
+            remainder = 0.0
+        self.timing = ControlTiming(
+            t0=float(sc.setup.protocol.t_seated), dt=self.dt, delay_steps=int(delay_steps),
+            delay_remainder=float(remainder), history_length=int(delay_steps) + 2,
+            record_dt=self.dt / cfg.render_crash_substeps)
+        self.protocol = sc.setup.protocol
+        self.model = sc.setup.model
+        self.weights = reward_weights(cfg.weights, sc.body_weight)
+        table = observation_table(sc.params)
         self.obs_table = table
-        self.obs_offset = np.array([r[2] for r in table])
-        self.obs_mul = np.array([r[3] for r in table])
-        self.obs_low = np.array([r[4] for r in table])
-        self.obs_high = np.array([r[5] for r in table])
         keep = [k for k in range(N_OBS_RAW)
-                if self.observe_time_to_impact or k != batch.OBS_TTI]
+                if cfg.observe_time_to_impact or k != OBS_TIME_TO_IMPACT]
+        self.scale = ObservationScale(
+            offset=np.array([r[2] for r in table]), multiplier=np.array([r[3] for r in table]),
+            low=np.array([r[4] for r in table]), high=np.array([r[5] for r in table]),
+            show_time_to_impact=bool(cfg.observe_time_to_impact))
         self.obs_names = tuple(table[k][0] for k in keep)
-        self.observation_space = spaces.Box(self.obs_low[keep].astype(np.float32),
-                                            self.obs_high[keep].astype(np.float32),
+        self.observation_space = spaces.Box(self.scale.low[keep].astype(np.float32),
+                                            self.scale.high[keep].astype(np.float32),
                                             dtype=np.float32)
-        self.action_space = _common.action_space(self.raw_stimulation)
-        self.n_obs = len(keep)
-
+        self.action_space = action_space(self.raw_stimulation)
         self.seated = sc.setup.seated
         _, self.seated_diag, _ = evaluate(self.seated, np.full(N_MUSCLES, sc.u_min),
-                                          model=sc.setup.model)
-        self.width = batch.row_width(self.hist_len)
-        n = self.n
-        self.S = np.zeros((n, self.width))
-        self.I = np.zeros((n, batch.I_COUNT), dtype=np.int64)
-        self.I[:, I_DONE] = 1
-        self.pulses = np.zeros((n, len(sc.setup.pulse)))
-        self.plen = np.zeros(n, dtype=np.int64)
-        self.obs = np.zeros((n, self.n_obs), dtype=np.float32)
+                                          model=self.model)
+        self.record = bool(record)
+        capacity = cfg.render_crash_substeps + RECORD_MARGIN if self.record else 0
+        self.pulse_table = PulseTable(n, len(sc.setup.pulse_samples))
+        self.rows = allocate_episodes(n, self.timing.history_length,
+                                      len(sc.setup.pulse_samples), capacity)
+        self.obs = np.zeros((n, len(keep)), dtype=np.float32)
         self.rew = np.zeros(n)
         self.terms = np.zeros((n, N_TERMS))
-        self.ep_return = np.zeros(n)
-        self.ep_len = np.zeros(n, dtype=np.int64)
-        self.u_impact = np.zeros((n, N_MUSCLES))
-        self.tti = np.zeros(n)
-        self.contexts: list[_common.Context | None] = [None] * n
-        self.record = bool(record)
-        cap = self.render_crash_substeps + 4 if self.record else 0
-        self.rec_t = np.zeros((n, cap))
-        self.rec_y = np.zeros((n, cap, N_STATE))
-        self.rec_diag = np.zeros((n, cap, N_DIAG))
-        self.rec_n = np.zeros(n, dtype=np.int64)
+        self.episode_return = np.zeros(n)
+        self.episode_length = np.zeros(n, dtype=np.int64)
+        self.stimulation_at_impact = np.zeros((n, N_MUSCLES))
+        self.time_to_impact = np.zeros(n)
+        self.contexts: list[Context | None] = [None] * n
+        self.pre_impact: list[dict[str, Any] | None] = [None] * n
 
     # ---- episodes ------------------------------------------------------------------------
     def reset_row(self, i: int, rng: np.random.Generator, options: dict[str, Any] | None
                   ) -> None:
         """Start a new episode in row i, drawing its scenario from ``rng`` (``options`` pins
         ``time_to_impact``, ``target_pedal_force``, ``delta_v``, ``pulse_duration``)."""
-        options = dict(options or {})
-        unknown = set(options) - {"time_to_impact", "target_pedal_force", "delta_v",
-                                  "pulse_duration"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; BrakeCrash-v0 accepts "
-                             "time_to_impact, target_pedal_force, delta_v and pulse_duration")
-        tti = float(rng.uniform(*self.time_to_impact_range))
+        options = check_reset_options(options, RESET_OPTIONS, CrashConfig.ENV_ID)
+        tti = float(rng.uniform(*self.config.time_to_impact_range))
         ctx = self.scenario.draw(rng, options)
         if "time_to_impact" in options:
-            tti = _common.check_number("options['time_to_impact']", options["time_to_impact"],
-                                       0.0, MAX_TIME_TO_IMPACT)
+            tti = check_number("options['time_to_impact']", options["time_to_impact"], 0.0,
+                               MAX_TIME_TO_IMPACT)
         samples, duration = self.scenario.pulse_samples(ctx)
-        if len(samples) > self.pulses.shape[1]:
-            grown = np.zeros((self.n, len(samples)))
-            grown[:, :self.pulses.shape[1]] = self.pulses
-            self.pulses = grown
-        self.pulses[i, :len(samples)] = samples
-        self.pulses[i, len(samples):] = 0.0
-        self.plen[i] = len(samples)
-        p = self.scenario.params
-        t0 = self.C[batch.C_T0]
-        row = self.S[i]
-        row[:] = 0.0
-        row[S_Y:S_Y + N_STATE] = self.seated
-        row[S_H] = p.integrator.max_step
-        row[S_T_IMPACT] = t0 + tti
-        row[S_T_END] = t0 + tti + duration + p.protocol.crash_margin
-        row[S_PEAK:S_PEAK + N_PEAKS] = -np.inf
-        row[S_TARGET] = ctx.target_pedal_force
-        row[S_DIAG:S_DIAG + N_DIAG] = self.seated_diag
-        row[S_U:S_U + N_MUSCLES] = self.scenario.u_min
-        row[S_HIST:] = self.scenario.u_min
-        self.I[i] = 0
-        self.ep_return[i] = 0.0
-        self.ep_len[i] = 0
-        self.u_impact[i] = 0.0
-        self.rec_n[i] = 0
-        self.contexts[i] = _common.Context(ctx.target_pedal_force, ctx.delta_v if not ctx.custom
-                                           else self.scenario.pulse.delta_v, duration,
-                                           ctx.custom)
-        self.tti[i] = tti
+        self.pulse_table.set(i, samples)
+        r = self.rows
+        if r.pulses.shape[1] != self.pulse_table.samples.shape[1]:
+            self.rows = r = r._replace(pulses=self.pulse_table.samples,
+                                       pulse_length=self.pulse_table.length)
+        else:
+            r.pulses[i] = self.pulse_table.samples[i]
+            r.pulse_length[i] = self.pulse_table.length[i]
+        t0 = self.timing.t0
+        r.state[i] = self.seated
+        r.step_size[i] = self.scenario.params.integrator.max_step
+        r.t_impact[i] = t0 + tti
+        r.t_end[i] = crash_end_time(t0 + tti, duration, self.protocol.crash_margin)
+        r.belt_rest[i] = 0.0
+        r.peaks[i] = -np.inf
+        r.peak_times[i] = 0.0
+        r.credited[i] = 0.0
+        r.target[i] = ctx.target_pedal_force
+        r.diagnostics[i] = self.seated_diag
+        r.impact_diagnostics[i] = 0.0
+        r.impact_state[i] = 0.0
+        r.stimulation[i] = self.scenario.u_min
+        r.history[i] = self.scenario.u_min
+        r.step[i] = 0
+        r.impacted[i] = False
+        r.done[i] = False
+        r.status[i] = 0
+        r.evaluations[i] = 0
+        r.record_count[i] = 0
+        self.episode_return[i] = 0.0
+        self.episode_length[i] = 0
+        self.stimulation_at_impact[i] = 0.0
+        self.contexts[i] = self.scenario.described(ctx, duration)
+        self.time_to_impact[i] = tti
+        self.pre_impact[i] = None
 
-    def observe_rows(self, rows: np.ndarray) -> None:
-        batch.crash_observe_rows(rows, self.S, self.I, self.C, self.obs_offset, self.obs_mul,
-                                 self.obs_low, self.obs_high, self.obs)
+    def observe_rows(self, select: np.ndarray) -> None:
+        observe_rows(select, self.rows, self.timing, self.scale, self.obs)
 
-    def step_rows(self, rows: np.ndarray, stimulation: np.ndarray) -> None:
-        """Advance the given rows by one control interval (stimulation (N, 6) in [0, 1])."""
-        was = self.I[rows, I_IMPACTED].copy()
-        self.rec_n[rows] = 0
-        self.runner.run(batch.crash_step_rows, rows, self.S, self.I, stimulation, self.C,
-                        self.model, self.atol, self.pulses, self.plen, self.obs_offset,
-                        self.obs_mul, self.obs_low, self.obs_high, self.obs, self.rew,
-                        self.terms, self.rec_t, self.rec_y, self.rec_diag, self.rec_n)
-        new = rows[(self.I[rows, I_IMPACTED] != 0) & (was == 0)]
-        self.u_impact[new] = self.S[new, S_U:S_U + N_MUSCLES]
-        self.ep_return[rows] += self.rew[rows]
-        self.ep_len[rows] += 1
+    def step_rows(self, select: np.ndarray, stimulation: np.ndarray) -> None:
+        """Advance the selected rows by one control interval (stimulation (N, 6) in [0, 1])."""
+        r = self.rows
+        was = r.impacted[select].copy()
+        r.record_count[select] = 0
+        self.runner.run(step_rows, select, r, stimulation, self.model, self.protocol,
+                        self.timing, self.weights, self.scale, self.obs, self.rew, self.terms)
+        for i in select[r.impacted[select] & ~was]:
+            self.stimulation_at_impact[i] = r.stimulation[i]
+            self.pre_impact[i] = pre_impact_variables(r.impact_diagnostics[i],
+                                                      r.impact_state[i], self.protocol)
+        self.episode_return[select] += self.rew[select]
+        self.episode_length[select] += 1
 
     # ---- information ---------------------------------------------------------------------
-    def time_of(self, i: int) -> float:
-        t = self.C[batch.C_T0] + self.I[i, I_K] * self.dt
-        if self.I[i, I_DONE]:
-            t = min(t, self.S[i, S_T_END])
-        return t - self.C[batch.C_T0]
+    def elapsed(self, select: np.ndarray) -> np.ndarray:
+        """Time since braking onset (s) of the selected rows."""
+        r = self.rows
+        t0 = self.timing.t0
+        t = t0 + r.step[select] * self.dt
+        return np.where(r.done[select], np.minimum(t, r.t_end[select]), t) - t0
+
+    def info_arrays(self, select: np.ndarray) -> dict[str, np.ndarray]:
+        """The per-step info entries of the selected rows, each an array over them (the reward
+        terms and the pre-impact variables are added by the callers)."""
+        r = self.rows
+        t = self.elapsed(select)
+        impacted = r.impacted[select]
+        d = r.diagnostics[select]
+        info = {
+            "time": t,
+            "time_to_impact": self.time_to_impact[select] - t,
+            "impacted": impacted,
+            "pedal_force": d[:, D_BF],
+            "heel_distance": d[:, D_HD],
+            "hat_com_height": d[:, D_HAT_HEIGHT],
+            "vehicle_acceleration": d[:, D_ACCEL],
+            "target_pedal_force": r.target[select],
+            "stimulation": r.stimulation[select],
+        }
+        for k, name in enumerate(PEAK_NAMES):
+            info[f"peak_{name}"] = np.where(impacted, r.peaks[select, k], 0.0)
+        info["unstable"] = r.status[select] != 0
+        return info
 
     def info_row(self, i: int, stepped: bool) -> dict[str, Any]:
         """The info dict of row i (reward terms only after a step)."""
-        S, I = self.S[i], self.I[i]
-        t = self.time_of(i)
         info: dict[str, Any] = {}
         if stepped:
-            for k, name in enumerate(TERM_NAMES):
+            for k, name in enumerate(CRASH_TERMS):
                 info[f"reward_{name}"] = float(self.terms[i, k])
-        impacted = bool(I[I_IMPACTED])
-        info["time"] = t
-        info["time_to_impact"] = float(self.tti[i]) - t
-        info["impacted"] = impacted
-        info["pedal_force"] = float(S[S_DIAG + D_BF])
-        info["heel_distance"] = float(S[S_DIAG + D_HD])
-        info["hat_com_height"] = float(S[S_DIAG + D_HAT_HEIGHT])
-        info["vehicle_acceleration"] = float(S[S_DIAG + D_ACCEL])
-        info["target_pedal_force"] = float(S[S_TARGET])
-        info["stimulation"] = S[S_U:S_U + N_MUSCLES].copy()
-        for k, name in enumerate(PEAK_NAMES):
-            info[f"peak_{name}"] = float(S[S_PEAK + k]) if impacted else 0.0
-        info["unstable"] = bool(I[I_STATUS] != 0)
-        if impacted:
-            pre = self.pre_impact(i)
+        for key, values in self.info_arrays(np.array([i])).items():
+            info[key] = values[0].copy() if values.ndim > 1 else _scalar(values[0])
+        pre = self.pre_impact[i]
+        if pre is not None:
             for name, value in pre.items():
                 info[f"pre_impact_{name}"] = value
-        if stepped and I[I_DONE]:
+        if stepped and self.rows.done[i]:
             info["summary"] = self.summary(i)
         return info
 
-    def pre_impact(self, i: int) -> dict[str, Any]:
-        S = self.S[i]
-        return pre_impact_variables(S[S_DIAG_IMPACT:S_DIAG_IMPACT + N_DIAG],
-                                    S[S_Y_IMPACT:S_Y_IMPACT + N_STATE],
-                                    self.scenario.params.protocol)
-
     def summary(self, i: int) -> dict[str, Any]:
-        S, I = self.S[i], self.I[i]
-        impacted = bool(I[I_IMPACTED])
-        unstable = bool(I[I_STATUS] != 0)
-        pre = self.pre_impact(i) if impacted else None
+        r = self.rows
+        impacted = bool(r.impacted[i])
+        unstable = bool(r.status[i] != 0)
         crashed = impacted and not unstable
         status = "ok"
         if unstable:
             phase = "crash" if impacted else "braking"
-            status = f"{phase}: {STATUS_MESSAGES[int(I[I_STATUS])]}"
+            status = f"{phase}: {STATUS_MESSAGES[int(r.status[i])]}"
         ctx = self.contexts[i]
         extra = {
-            "episode_return": float(self.ep_return[i]),
-            "episode_length": int(self.ep_len[i]),
-            "time_to_impact": float(self.tti[i]),
-            "target_pedal_force": float(S[S_TARGET]),
+            "episode_return": float(self.episode_return[i]),
+            "episode_length": int(self.episode_length[i]),
+            "time_to_impact": float(self.time_to_impact[i]),
+            "target_pedal_force": float(r.target[i]),
             "delta_v": float(ctx.delta_v) if ctx else math.nan,
             "pulse_duration": float(ctx.pulse_duration) if ctx else math.nan,
-            "belt_rest_lap": float(S[S_BELT]),
-            "belt_rest_shoulder": float(S[S_BELT + 1]),
-            "crash_return": -float(self.weights["calcaneal"] * S[S_REPORTED]
-                                   + self.weights["ankle"] * S[S_REPORTED + 1])
-            / self.scenario.body_weight,
+            "belt_rest_lap": float(r.belt_rest[i, 0]),
+            "belt_rest_shoulder": float(r.belt_rest[i, 1]),
+            "crash_return": -float(self.weights.calcaneal * r.credited[i, 0]
+                                   + self.weights.ankle * r.credited[i, 1])
+            / self.weights.body_weight,
         }
-        return _common.summary(self.u_impact[i], pre,
-                               S[S_PEAK:S_PEAK + N_PEAKS] if crashed else None,
-                               S[S_PEAK_T:S_PEAK_T + N_PEAKS] if crashed else None,
-                               unstable, status, extra)
+        return episode_summary(self.stimulation_at_impact[i], self.pre_impact[i],
+                               r.peaks[i] if crashed else None,
+                               r.peak_times[i] if crashed else None, unstable, status, extra)
 
-    def frames_of_last_step(self, i: int) -> list[tuple[float, np.ndarray, np.ndarray, bool]]:
-        """Snapshots (time since onset, q, diag, impacted) of the last step for rendering:
-        the final state before impact, every recorded sub-state once the crash has begun."""
-        n = int(self.rec_n[i])
-        t0 = self.C[batch.C_T0]
-        impacted = bool(self.I[i, I_IMPACTED])
-        t_imp = self.S[i, S_T_IMPACT]
+    def snapshot(self, i: int) -> Snapshot:
+        """What a frame of row i shows now."""
+        r = self.rows
+        t = float(self.elapsed(np.array([i]))[0])
+        return Snapshot(t, r.state[i, :9].copy(), r.diagnostics[i].copy(), bool(r.impacted[i]),
+                        t - float(self.time_to_impact[i]), float(r.target[i]),
+                        r.peaks[i].copy())
+
+    def frames_of_last_step(self, i: int) -> list[Snapshot]:
+        """Snapshots of the last step for rendering: the final state before impact, every
+        recorded sub-state once the crash has begun."""
+        r = self.rows
+        n = int(r.record_count[i])
+        t0 = self.timing.t0
+        t_imp = r.t_impact[i]
+        tti = float(self.time_to_impact[i])
         out = []
-        if impacted and n:
-            t_start = t0 + (self.I[i, I_K] - 1) * self.dt
+        if r.impacted[i] and n:
+            t_start = t0 + (r.step[i] - 1) * self.dt
             for k in range(n):
-                t = self.rec_t[i, k]
+                t = r.record_time[i, k]
                 if t > t_start + 1e-12 and (t >= t_imp or k == n - 1):
-                    out.append((t - t0, self.rec_y[i, k, :9].copy(), self.rec_diag[i, k].copy(),
-                                t >= t_imp))
+                    out.append(Snapshot(t - t0, r.record_state[i, k, :9].copy(),
+                                        r.record_diagnostics[i, k].copy(), bool(t >= t_imp),
+                                        t - t0 - tti, float(r.target[i]), r.peaks[i].copy()))
             if out:
                 return out
-        return [(self.time_of(i), self.S[i, S_Y:S_Y + 9].copy(),
-                 self.S[i, S_DIAG:S_DIAG + N_DIAG].copy(), impacted)]
+        return [self.snapshot(i)]
 
     def close(self) -> None:
         self.runner.close()
 
 
-class BrakeCrashEnv(_common.RenderedEnvMixin, gym.Env):
+class BrakeCrashEnv(gym.Env):
     r"""
     ## Description
     Closed-loop control of the six right-leg muscles of a driver who brakes and is then hit by
@@ -576,50 +491,23 @@ class BrakeCrashEnv(_common.RenderedEnvMixin, gym.Env):
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}
 
     def __init__(self, params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 control_frequency: float = DEFAULT_CONTROL_FREQUENCY,
-                 neural_delay: float = DEFAULT_NEURAL_DELAY,
-                 time_to_impact_range: tuple[float, float] = DEFAULT_TIME_TO_IMPACT_RANGE,
-                 target_pedal_force: float = DEFAULT_TARGET_PEDAL_FORCE,
-                 randomize_context: bool = False,
-                 target_pedal_force_range: tuple[float, float] = DEFAULT_TARGET_PEDAL_FORCE_RANGE,
-                 delta_v_range: tuple[float, float] = DEFAULT_DELTA_V_RANGE,
-                 pulse_duration_range: tuple[float, float] = DEFAULT_PULSE_DURATION_RANGE,
-                 tracking_weight: float = DEFAULT_CRASH_WEIGHTS["tracking"],
-                 calcaneal_weight: float = DEFAULT_CRASH_WEIGHTS["calcaneal"],
-                 ankle_weight: float = DEFAULT_CRASH_WEIGHTS["ankle"],
-                 effort_weight: float = DEFAULT_CRASH_WEIGHTS["effort"],
-                 braking_weight: float = DEFAULT_CRASH_WEIGHTS["braking"],
-                 posture_weight: float = DEFAULT_CRASH_WEIGHTS["posture"],
-                 unstable_penalty: float = DEFAULT_UNSTABLE_PENALTY,
-                 observe_time_to_impact: bool = True,
-                 raw_stimulation: bool = False,
-                 render_mode: str | None = None,
-                 render_crash_substeps: int = DEFAULT_RENDER_CRASH_SUBSTEPS,
-                 num_threads: int | None = 1):
+                 render_mode: str | None = None, num_threads: int | None = 1,
+                 config: CrashConfig | None = None, **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
-        self._kwargs = dict(
-            params=params, pulse=pulse, control_frequency=control_frequency,
-            neural_delay=neural_delay, time_to_impact_range=time_to_impact_range,
-            target_pedal_force=target_pedal_force, randomize_context=randomize_context,
-            target_pedal_force_range=target_pedal_force_range, delta_v_range=delta_v_range,
-            pulse_duration_range=pulse_duration_range, tracking_weight=tracking_weight,
-            calcaneal_weight=calcaneal_weight, ankle_weight=ankle_weight,
-            effort_weight=effort_weight, braking_weight=braking_weight,
-            posture_weight=posture_weight, unstable_penalty=unstable_penalty,
-            observe_time_to_impact=observe_time_to_impact, raw_stimulation=raw_stimulation,
-            render_crash_substeps=render_crash_substeps, num_threads=num_threads)
-        self.core = CrashCore(1, record=render_mode == "rgb_array_list", **self._kwargs)
+        self.config = CrashConfig.from_options(config, **options)
+        self.core = CrashCore(1, params, pulse, self.config, num_threads,
+                              record=render_mode == "rgb_array_list")
         self.observation_space = self.core.observation_space
         self.action_space = self.core.action_space
         self.observation_names = self.core.obs_names
         self.dt = self.core.dt
         self._rows = np.zeros(1, dtype=np.int64)
         self._stim = np.zeros((1, N_MUSCLES))
-        self._renderer = None
-        self._frames: list[np.ndarray] = []
+        self._frames = FrameRecorder(self.params, human=render_mode == "human",
+                                     title="BrakeCrash-v0")
         self._needs_reset = True
 
     @property
@@ -632,79 +520,41 @@ class BrakeCrashEnv(_common.RenderedEnvMixin, gym.Env):
         self.core.reset_row(0, self.np_random, options)
         self.core.observe_rows(self._rows)
         self._needs_reset = False
-        self._frames = []
         if self.render_mode is not None:
-            self._snapshot(reset=True)
+            self._frames.restart([self.core.snapshot(0)])
         return self.core.obs[0].copy(), self.core.info_row(0, stepped=False)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after the episode ended)")
-        self._stim[0] = _common.to_stimulation(action, self.core.raw_stimulation)
+        self._stim[0] = to_stimulation(action, self.core.raw_stimulation)
         self.core.step_rows(self._rows, self._stim)
-        terminated = bool(self.core.I[0, I_DONE])
+        terminated = bool(self.core.rows.done[0])
         self._needs_reset = terminated
         if self.render_mode is not None:
-            self._snapshot(reset=False)
+            self._frames.add(self.core.frames_of_last_step(0))
         return (self.core.obs[0].copy(), float(self.core.rew[0]), terminated, False,
                 self.core.info_row(0, stepped=True))
-
-    # ---- rendering -----------------------------------------------------------------------
-    def _snapshot(self, reset: bool) -> None:
-        from brake_env.envs.rendering import Snapshot
-
-        core = self.core
-        if reset:
-            snaps = [(core.time_of(0), core.S[0, S_Y:S_Y + 9].copy(),
-                      core.S[0, S_DIAG:S_DIAG + N_DIAG].copy(), False)]
-        else:
-            snaps = core.frames_of_last_step(0)
-        t_imp = float(core.tti[0])
-        self._pending = getattr(self, "_pending", [])
-        if reset:
-            self._pending = []
-        for t, q, diag, crash in snaps:
-            self._pending.append(Snapshot(t, q, diag, crash, t - t_imp,
-                                          float(core.S[0, S_TARGET]),
-                                          core.S[0, S_PEAK:S_PEAK + N_PEAKS].copy()))
-        if len(self._pending) > 2000:
-            self._pending = self._pending[-2000:]
-        if self.render_mode == "human":
-            self._draw(self._pending[-1], show=True)
-            self._pending = []
-
-    def _draw(self, snap: Any, show: bool = False) -> np.ndarray:
-        from brake_env.envs.rendering import Renderer
-
-        if self._renderer is None:
-            self._renderer = Renderer(self.params, human=self.render_mode == "human",
-                                      title="BrakeCrash-v0")
-        return self._renderer.draw(snap, show=show)
 
     def render(self) -> np.ndarray | list[np.ndarray] | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to "
                             "gym.make('BrakeCrash-v0', render_mode='rgb_array')")
             return None
-        pending = getattr(self, "_pending", [])
         if self.render_mode == "rgb_array_list":
-            frames = [self._draw(s) for s in pending]
-            self._last_snap = pending[-1] if pending else getattr(self, "_last_snap", None)
-            self._pending = []
-            return frames
-        if pending:
-            self._last_snap = pending[-1]
-            self._pending = []
-        snap = getattr(self, "_last_snap", None)
+            return self._frames.take_frames()
+        snap = self._frames.latest()
         if snap is None:
-            from brake_env.envs.rendering import Snapshot
-
             snap = Snapshot(0.0, self.core.seated[:9].copy(), self.core.seated_diag.copy(), False,
-                            -1.0, self.core.scenario.target_pedal_force, np.zeros(N_PEAKS))
+                            -1.0, self.config.target_pedal_force, np.zeros(N_PEAKS))
         if self.render_mode == "human":
-            self._draw(snap, show=True)
+            self._frames.draw(snap, show=True)
             return None
-        return self._draw(snap)
+        return self._frames.draw(snap)
+
+    def close(self) -> None:
+        self._frames.close()
+        self.core.close()
 
 
 __all__ = ["BrakeCrashEnv", "CrashCore", "observation_table"]

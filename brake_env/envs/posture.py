@@ -9,172 +9,105 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from brake_env.envs import _common
-from brake_env.envs._common import (
-    DEFAULT_DELTA_V,
-    DEFAULT_DELTA_V_RANGE,
-    DEFAULT_PULSE_DURATION,
-    DEFAULT_PULSE_DURATION_RANGE,
-    DEFAULT_TARGET_PEDAL_FORCE,
-    DEFAULT_TARGET_PEDAL_FORCE_RANGE,
+from brake_env.envs.actions import action_space, to_stimulation
+from brake_env.envs.config import (
     MAX_DELTA_V,
     MAX_PULSE_DURATION,
     MAX_TARGET_PEDAL_FORCE,
+    PostureConfig,
+)
+from brake_env.envs.rendering import FrameRecorder, Snapshot
+from brake_env.envs.rewards import POSTURE_TERMS, posture_rewards, reward_weights
+from brake_env.envs.scenario import (
+    CONTEXT_OPTIONS,
+    Context,
+    PulseTable,
     Scenario,
-    ThreadRunner,
+    check_reset_options,
 )
-from brake_env.model.pulse import CrashPulse
+from brake_env.envs.summary import episode_summary
+from brake_env.model.pulse import DEFAULT_DELTA_V, DEFAULT_PULSE_DURATION, CrashPulse
 from brake_env.params import ModelParams
-from brake_env.simulator import batch
-from brake_env.simulator.derivative import N_DIAG, N_MUSCLES, N_STATE
-from brake_env.simulator.integrator import (
-    N_PEAKS,
-    PEAK_NAMES,
-    PK_F_AJ,
-    PK_F_CF,
-    STATUS_MESSAGES,
-    STATUS_OK,
-)
-from brake_env.simulator.trial import belt_rest_lengths, pre_impact_variables
+from brake_env.simulator.batch import CRASH_ALWAYS, allocate_trials, trial_rows
+from brake_env.simulator.derivative import N_MUSCLES, evaluate
+from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES, STATUS_OK
+from brake_env.simulator.protocol import crash_end_time, pre_impact_variables
+from brake_env.simulator.runner import ThreadRunner
 
-DEFAULT_POSTURE_WEIGHTS = {"calcaneal": 1.0, "ankle": 1.0, "braking": 10.0, "posture": 5.0}
-DEFAULT_UNSTABLE_PENALTY = 100.0
-
-OBSERVATION_NAMES = ("target_pedal_force", "delta_v", "pulse_duration")
+OBSERVATION_NAMES = CONTEXT_OPTIONS
 OBSERVATION_SCALE = np.array([1.0 / 1000.0, 1.0 / DEFAULT_DELTA_V, 1.0 / DEFAULT_PULSE_DURATION])
 OBSERVATION_HIGH = np.array([MAX_TARGET_PEDAL_FORCE / 1000.0, MAX_DELTA_V / DEFAULT_DELTA_V,
                              MAX_PULSE_DURATION / DEFAULT_PULSE_DURATION])
-TERMS = ("crash", "braking", "posture", "unstable")
 
 
 class PostureCore:
-    """N BrakePosture-v0 episodes; the trials of all stepped rows run in two compiled, GIL-free
-    calls (braking, crash) spread over the CPU cores."""
+    """N BrakePosture-v0 episodes: the trials of all stepped rows run in one compiled, GIL-free
+    call of :func:`~brake_env.simulator.batch.trial_rows` spread over the CPU cores, the same
+    kernel as :func:`~brake_env.simulator.trial.simulate_trial`."""
 
     def __init__(self, num_envs: int, params: ModelParams | None = None,
-                 pulse: CrashPulse | None = None,
-                 target_pedal_force: float = DEFAULT_TARGET_PEDAL_FORCE,
-                 randomize_context: bool = False,
-                 target_pedal_force_range: tuple[float, float] = DEFAULT_TARGET_PEDAL_FORCE_RANGE,
-                 delta_v_range: tuple[float, float] = DEFAULT_DELTA_V_RANGE,
-                 pulse_duration_range: tuple[float, float] = DEFAULT_PULSE_DURATION_RANGE,
-                 calcaneal_weight: float = DEFAULT_POSTURE_WEIGHTS["calcaneal"],
-                 ankle_weight: float = DEFAULT_POSTURE_WEIGHTS["ankle"],
-                 braking_weight: float = DEFAULT_POSTURE_WEIGHTS["braking"],
-                 posture_weight: float = DEFAULT_POSTURE_WEIGHTS["posture"],
-                 unstable_penalty: float = DEFAULT_UNSTABLE_PENALTY,
-                 raw_stimulation: bool = False,
+                 pulse: CrashPulse | None = None, config: PostureConfig | None = None,
                  num_threads: int | None = None):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.n = n = int(num_envs)
-        self.scenario = sc = Scenario(params, pulse, target_pedal_force, randomize_context,
-                                      target_pedal_force_range, delta_v_range,
-                                      pulse_duration_range)
-        self.weights = {
-            "calcaneal": _common.check_weight("calcaneal_weight", calcaneal_weight),
-            "ankle": _common.check_weight("ankle_weight", ankle_weight),
-            "braking": _common.check_weight("braking_weight", braking_weight),
-            "posture": _common.check_weight("posture_weight", posture_weight),
-        }
-        self.unstable_penalty = _common.check_weight("unstable_penalty", unstable_penalty)
-        self.raw_stimulation = bool(raw_stimulation)
-        self.C = _common.penalty_config(sc, self.weights)
+        self.config = cfg = config if config is not None else PostureConfig()
+        self.scenario = sc = Scenario(params, pulse, cfg)
+        self.raw_stimulation = cfg.raw_stimulation
+        self.weights = reward_weights(cfg.weights, sc.body_weight)
         self.runner = ThreadRunner(num_threads)
-        self.max_steps = sc.params.integrator.max_steps
         self.observation_space = spaces.Box(np.zeros(3, np.float32),
                                             OBSERVATION_HIGH.astype(np.float32), dtype=np.float32)
-        self.action_space = _common.action_space(self.raw_stimulation)
+        self.action_space = action_space(self.raw_stimulation)
         self.obs = np.zeros((n, 3), dtype=np.float32)
-        self.pulses = np.zeros((n, len(sc.setup.pulse)))
-        self.plen = np.zeros(n, dtype=np.int64)
-        self.t_end = np.zeros(n)
+        self.pulse_table = PulseTable(n, len(sc.setup.pulse_samples))
+        self.trials = allocate_trials(n, self.pulse_table.samples)
+        self.trials.pulse_index[:] = np.arange(n)
         self.target = np.zeros(n)
-        self.contexts: list[_common.Context | None] = [None] * n
-        self.Y = np.zeros((n, N_STATE))
-        self.U = np.zeros((n, N_MUSCLES))
+        self.contexts: list[Context | None] = [None] * n
         self.stimulation = np.zeros((n, N_MUSCLES))
-        self.diag = np.zeros((n, N_DIAG))
-        self.y_impact = np.zeros((n, N_STATE))
-        self.belts = np.zeros((n, 2))
-        self.peaks = np.zeros((n, N_PEAKS))
-        self.peak_times = np.zeros((n, N_PEAKS))
-        self.status_braking = np.zeros(n, dtype=np.int64)
-        self.status_crash = np.zeros(n, dtype=np.int64)
         self.rew = np.zeros(n)
-        self.terms = np.zeros((n, len(TERMS)))
+        self.terms = np.zeros((n, len(POSTURE_TERMS)))
+
+    @property
+    def protocol(self) -> Any:
+        return self.scenario.setup.protocol
 
     def reset_row(self, i: int, rng: np.random.Generator, options: dict[str, Any] | None
                   ) -> None:
-        options = dict(options or {})
-        unknown = set(options) - {"target_pedal_force", "delta_v", "pulse_duration"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; BrakePosture-v0 "
-                             "accepts target_pedal_force, delta_v and pulse_duration")
+        options = check_reset_options(options, CONTEXT_OPTIONS, PostureConfig.ENV_ID)
         ctx = self.scenario.draw(rng, options)
         samples, duration = self.scenario.pulse_samples(ctx)
-        if len(samples) > self.pulses.shape[1]:
-            grown = np.zeros((self.n, len(samples)))
-            grown[:, :self.pulses.shape[1]] = self.pulses
-            self.pulses = grown
-        self.pulses[i, :len(samples)] = samples
-        self.pulses[i, len(samples):] = 0.0
-        self.plen[i] = len(samples)
-        pr = self.scenario.params.protocol
-        self.t_end[i] = pr.impact_time + duration + pr.crash_margin
+        self.pulse_table.set(i, samples)
+        self.trials = self.trials._replace(pulses=self.pulse_table.samples,
+                                           pulse_length=self.pulse_table.length)
+        self.trials.t_end[i] = crash_end_time(self.protocol.t_impact, duration,
+                                              self.protocol.crash_margin)
         self.target[i] = ctx.target_pedal_force
-        dv = ctx.delta_v if not ctx.custom else float(self.scenario.pulse.delta_v)
-        self.contexts[i] = _common.Context(ctx.target_pedal_force, dv, duration, ctx.custom)
-        raw = np.array([ctx.target_pedal_force, dv, duration]) * OBSERVATION_SCALE
+        self.contexts[i] = ctx = self.scenario.described(ctx, duration)
+        raw = np.array([ctx.target_pedal_force, ctx.delta_v, duration]) * OBSERVATION_SCALE
         self.obs[i] = np.clip(raw, 0.0, OBSERVATION_HIGH).astype(np.float32)
 
     def step_rows(self, rows: np.ndarray, stimulation: np.ndarray) -> None:
         """Run the braking trial and the crash of the given rows (stimulation (N, 6))."""
-        sc = self.scenario
-        setup = sc.setup
-        p = sc.params
-        it = p.integrator
+        setup = self.scenario.setup
+        t = self.trials
         self.stimulation[rows] = stimulation[rows]
-        self.U[rows] = np.maximum(stimulation[rows], sc.u_min)
-        self.Y[rows] = setup.seated
-        self.runner.run(batch.posture_braking_rows, rows, self.Y, self.U, setup.model_tuple,
-                        setup.atol, it.rtol, it.max_step, it.min_step, self.max_steps, sc.u_min,
-                        setup.t_seated, setup.t_ramp_end, setup.t_impact, setup.pulse_dt,
-                        self.pulses, self.plen, self.diag, self.status_braking)
-        ok = rows[self.status_braking[rows] == STATUS_OK]
-        self.y_impact[rows] = self.Y[rows]
-        for i in ok:
-            self.belts[i] = belt_rest_lengths(self.Y[i], setup.model, p.belts.slack)
-        self.peaks[rows] = -np.inf
-        self.peak_times[rows] = 0.0
-        self.status_crash[rows] = STATUS_OK
-        self.runner.run(batch.posture_crash_rows, ok, self.Y, self.U, setup.model_tuple,
-                        setup.atol, it.rtol, it.max_step_crash, it.min_step, self.max_steps,
-                        setup.t_seated, setup.t_ramp_end, setup.t_impact, self.t_end,
-                        setup.pulse_dt, self.pulses, self.plen, self.belts, self.peaks,
-                        self.peak_times, self.status_crash)
-        bw = sc.body_weight
-        for i in rows:
-            terms = self.terms[i]
-            terms[:] = 0.0
-            if self.status_braking[i] != STATUS_OK or self.status_crash[i] != STATUS_OK:
-                terms[3] = -self.unstable_penalty
-            else:
-                terms[0] = -(self.weights["calcaneal"] * self.peaks[i, PK_F_CF]
-                             + self.weights["ankle"] * self.peaks[i, PK_F_AJ]) / bw
-                braking, posture = batch.constraint_penalty(self.diag[i], self.target[i], self.C)
-                terms[1] = -braking
-                terms[2] = -posture
-            self.rew[i] = terms[0] + terms[1] + terms[2] + terms[3]
+        t.stimulation[rows] = np.maximum(stimulation[rows], self.scenario.u_min)
+        self.runner.run(trial_rows, rows, t, setup.seated, setup.model, setup.protocol,
+                        CRASH_ALWAYS)
+        posture_rewards(rows, t.peaks, t.impact_diagnostics, t.braking_status, t.crash_status,
+                        self.target, self.weights, setup.protocol, self.terms, self.rew)
 
     def unstable(self, i: int) -> bool:
-        return bool(self.status_braking[i] != STATUS_OK or self.status_crash[i] != STATUS_OK)
+        t = self.trials
+        return bool(t.braking_status[i] != STATUS_OK or t.crash_status[i] != STATUS_OK)
 
     def pre_impact(self, i: int) -> dict[str, Any] | None:
-        if self.status_braking[i] != STATUS_OK:
+        t = self.trials
+        if t.braking_status[i] != STATUS_OK:
             return None
-        return pre_impact_variables(self.diag[i], self.y_impact[i],
-                                    self.scenario.params.protocol)
+        return pre_impact_variables(t.impact_diagnostics[i], t.impact_state[i], self.protocol)
 
     def info_reset(self, i: int) -> dict[str, Any]:
         ctx = self.contexts[i]
@@ -182,7 +115,7 @@ class PostureCore:
                 "delta_v": float(ctx.delta_v), "pulse_duration": float(ctx.pulse_duration)}
 
     def info_row(self, i: int) -> dict[str, Any]:
-        info = {f"reward_{name}": float(self.terms[i, k]) for k, name in enumerate(TERMS)}
+        info = {f"reward_{name}": float(self.terms[i, k]) for k, name in enumerate(POSTURE_TERMS)}
         info.update(self.info_reset(i))
         pre = self.pre_impact(i)
         if pre is not None:
@@ -190,36 +123,53 @@ class PostureCore:
                 info[f"pre_impact_{name}"] = value
         crashed = not self.unstable(i)
         for k, name in enumerate(PEAK_NAMES):
-            info[f"peak_{name}"] = float(self.peaks[i, k]) if crashed else 0.0
+            info[f"peak_{name}"] = float(self.trials.peaks[i, k]) if crashed else 0.0
         info["unstable"] = self.unstable(i)
         info["summary"] = self.summary(i)
         return info
 
     def status(self, i: int) -> str:
-        if self.status_braking[i] != STATUS_OK:
-            return f"braking: {STATUS_MESSAGES[int(self.status_braking[i])]}"
-        if self.status_crash[i] != STATUS_OK:
-            return f"crash: {STATUS_MESSAGES[int(self.status_crash[i])]}"
+        t = self.trials
+        if t.braking_status[i] != STATUS_OK:
+            return f"braking: {STATUS_MESSAGES[int(t.braking_status[i])]}"
+        if t.crash_status[i] != STATUS_OK:
+            return f"crash: {STATUS_MESSAGES[int(t.crash_status[i])]}"
         return "ok"
 
     def summary(self, i: int) -> dict[str, Any]:
         ctx = self.contexts[i]
+        t = self.trials
         crashed = not self.unstable(i)
         extra = {"episode_return": float(self.rew[i]), "episode_length": 1,
                  "target_pedal_force": float(ctx.target_pedal_force),
                  "delta_v": float(ctx.delta_v), "pulse_duration": float(ctx.pulse_duration),
-                 "belt_rest_lap": float(self.belts[i, 0]) if crashed else math.nan,
-                 "belt_rest_shoulder": float(self.belts[i, 1]) if crashed else math.nan}
-        return _common.summary(self.stimulation[i], self.pre_impact(i),
-                               self.peaks[i] if crashed else None,
-                               self.peak_times[i] if crashed else None, self.unstable(i),
+                 "belt_rest_lap": float(t.belt_rest[i, 0]) if crashed else math.nan,
+                 "belt_rest_shoulder": float(t.belt_rest[i, 1]) if crashed else math.nan}
+        return episode_summary(self.stimulation[i], self.pre_impact(i),
+                               t.peaks[i] if crashed else None,
+                               t.peak_times[i] if crashed else None, self.unstable(i),
                                self.status(i), extra)
+
+    def snapshot(self, i: int, stepped: bool) -> Snapshot:
+        """What a frame of row i shows: the posture at impact after a step, else the seated
+        posture."""
+        t = self.trials
+        setup = self.scenario.setup
+        if stepped and t.braking_status[i] == STATUS_OK:
+            peaks = t.peaks[i] if not self.unstable(i) else np.zeros(N_PEAKS)
+            return Snapshot(float(self.scenario.params.protocol.braking_duration),
+                            t.impact_state[i, :9].copy(), t.impact_diagnostics[i].copy(), False,
+                            0.0, float(self.target[i]), peaks)
+        _, diag, _ = evaluate(setup.seated, np.full(N_MUSCLES, self.scenario.u_min),
+                              model=setup.model)
+        return Snapshot(0.0, setup.seated[:9].copy(), diag, False, -1.0, float(self.target[i]),
+                        np.zeros(N_PEAKS))
 
     def close(self) -> None:
         self.runner.close()
 
 
-class BrakePostureEnv(_common.RenderedEnvMixin, gym.Env):
+class BrakePostureEnv(gym.Env):
     r"""
     ## Description
     The protocol of Hardin, Su & van den Bogert (J Biomech Eng 2004) as a one-step decision:
@@ -336,37 +286,21 @@ class BrakePostureEnv(_common.RenderedEnvMixin, gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
 
     def __init__(self, params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 target_pedal_force: float = DEFAULT_TARGET_PEDAL_FORCE,
-                 randomize_context: bool = False,
-                 target_pedal_force_range: tuple[float, float] = DEFAULT_TARGET_PEDAL_FORCE_RANGE,
-                 delta_v_range: tuple[float, float] = DEFAULT_DELTA_V_RANGE,
-                 pulse_duration_range: tuple[float, float] = DEFAULT_PULSE_DURATION_RANGE,
-                 calcaneal_weight: float = DEFAULT_POSTURE_WEIGHTS["calcaneal"],
-                 ankle_weight: float = DEFAULT_POSTURE_WEIGHTS["ankle"],
-                 braking_weight: float = DEFAULT_POSTURE_WEIGHTS["braking"],
-                 posture_weight: float = DEFAULT_POSTURE_WEIGHTS["posture"],
-                 unstable_penalty: float = DEFAULT_UNSTABLE_PENALTY,
-                 raw_stimulation: bool = False,
-                 render_mode: str | None = None,
-                 num_threads: int | None = 1):
+                 render_mode: str | None = None, num_threads: int | None = 1,
+                 config: PostureConfig | None = None, **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.core = PostureCore(
-            1, params=params, pulse=pulse, target_pedal_force=target_pedal_force,
-            randomize_context=randomize_context, target_pedal_force_range=target_pedal_force_range,
-            delta_v_range=delta_v_range, pulse_duration_range=pulse_duration_range,
-            calcaneal_weight=calcaneal_weight, ankle_weight=ankle_weight,
-            braking_weight=braking_weight, posture_weight=posture_weight,
-            unstable_penalty=unstable_penalty, raw_stimulation=raw_stimulation,
-            num_threads=num_threads)
+        self.config = PostureConfig.from_options(config, **options)
+        self.core = PostureCore(1, params, pulse, self.config, num_threads)
         self.observation_space = self.core.observation_space
         self.action_space = self.core.action_space
         self.observation_names = OBSERVATION_NAMES
         self._rows = np.zeros(1, dtype=np.int64)
         self._stim = np.zeros((1, N_MUSCLES))
-        self._renderer = None
+        self._frames = FrameRecorder(self.params, human=render_mode == "human",
+                                     title="BrakePosture-v0")
         self._stepped = False
         self._needs_reset = True
 
@@ -388,7 +322,7 @@ class BrakePostureEnv(_common.RenderedEnvMixin, gym.Env):
         if self._needs_reset:
             raise RuntimeError("call reset() before step(): BrakePosture-v0 episodes are one "
                                "step long")
-        self._stim[0] = _common.to_stimulation(action, self.core.raw_stimulation)
+        self._stim[0] = to_stimulation(action, self.core.raw_stimulation)
         self.core.step_rows(self._rows, self._stim)
         self._stepped = True
         self._needs_reset = True
@@ -398,31 +332,17 @@ class BrakePostureEnv(_common.RenderedEnvMixin, gym.Env):
                 self.core.info_row(0))
 
     def render(self) -> np.ndarray | None:
-        from brake_env.envs.rendering import Renderer, Snapshot
-
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to "
                             "gym.make('BrakePosture-v0', render_mode='rgb_array')")
             return None
-        core = self.core
-        if self._stepped and core.status_braking[0] == STATUS_OK:
-            q, diag, crash = core.y_impact[0, :9], core.diag[0], False
-            peaks = core.peaks[0] if not core.unstable(0) else np.zeros(N_PEAKS)
-            snap = Snapshot(float(core.scenario.params.protocol.braking_duration), q, diag,
-                            crash, 0.0, float(core.target[0]), peaks)
-        else:
-            from brake_env.simulator.derivative import evaluate
-
-            seated = core.scenario.setup.seated
-            _, diag, _ = evaluate(seated, np.full(6, core.scenario.u_min),
-                                  model=core.scenario.setup.model)
-            snap = Snapshot(0.0, seated[:9], diag, False, -1.0, float(core.target[0]),
-                            np.zeros(N_PEAKS))
-        if self._renderer is None:
-            self._renderer = Renderer(self.params, human=self.render_mode == "human",
-                                      title="BrakePosture-v0")
-        frame = self._renderer.draw(snap, show=self.render_mode == "human")
+        frame = self._frames.draw(self.core.snapshot(0, self._stepped),
+                                  show=self.render_mode == "human")
         return None if self.render_mode == "human" else frame
+
+    def close(self) -> None:
+        self._frames.close()
+        self.core.close()
 
 
 __all__ = ["BrakePostureEnv", "PostureCore"]

@@ -187,4 +187,69 @@ class SlowMotionRecordVideo(RecordVideo):
             self.stop_recording()
 
 
-__all__ = ["Renderer", "SlowMotionRecordVideo", "Snapshot"]
+MAX_PENDING_FRAMES = 2000
+"""Snapshots kept between two ``render()`` calls (the oldest are dropped)."""
+
+
+class FrameRecorder:
+    """The rendering state of one environment: the snapshots produced since the last
+    ``render()``, the last one shown, and the (lazily built) :class:`Renderer`.  Pickles
+    without the renderer, which is rebuilt on the next draw."""
+
+    def __init__(self, params: ModelParams, human: bool, title: str):
+        self.params = params
+        self.human = human
+        self.title = title
+        self.pending: list[Snapshot] = []
+        self.last: Snapshot | None = None
+        self._renderer: Renderer | None = None
+
+    def restart(self, snapshots: list[Snapshot]) -> None:
+        """Forget what is pending (a new episode) and add ``snapshots``."""
+        self.pending = []
+        self.add(snapshots)
+
+    def add(self, snapshots: list[Snapshot]) -> None:
+        self.pending.extend(snapshots)
+        if len(self.pending) > MAX_PENDING_FRAMES:
+            self.pending = self.pending[-MAX_PENDING_FRAMES:]
+        if self.human and self.pending:
+            self.draw(self.pending[-1], show=True)
+            self.last = self.pending[-1]
+            self.pending = []
+
+    def draw(self, snap: Snapshot, show: bool = False) -> np.ndarray:
+        if self._renderer is None:
+            self._renderer = Renderer(self.params, human=self.human, title=self.title)
+        return self._renderer.draw(snap, show=show)
+
+    def take_frames(self) -> list[np.ndarray]:
+        """Frames of every pending snapshot (``"rgb_array_list"``); they are then consumed."""
+        frames = [self.draw(s) for s in self.pending]
+        if self.pending:
+            self.last = self.pending[-1]
+        self.pending = []
+        return frames
+
+    def latest(self) -> Snapshot | None:
+        """The newest snapshot (pending or last shown); the pending ones are consumed."""
+        if self.pending:
+            self.last = self.pending[-1]
+            self.pending = []
+        return self.last
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
+__all__ = ["FrameRecorder", "Renderer", "SlowMotionRecordVideo", "Snapshot"]

@@ -22,26 +22,14 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from brake_env.envs import _common
+from brake_env.envs.actions import to_stimulation
+from brake_env.envs.config import CrashConfig, PostureConfig
 from brake_env.envs.crash import CrashCore
 from brake_env.envs.posture import PostureCore
-from brake_env.simulator.batch import (
-    C_T0,
-    I_DONE,
-    I_IMPACTED,
-    I_K,
-    I_STATUS,
-    S_DIAG,
-    S_DIAG_IMPACT,
-    S_PEAK,
-    S_T_END,
-    S_TARGET,
-    S_U,
-    S_Y_IMPACT,
-    TERM_NAMES,
-)
-from brake_env.simulator.derivative import D_ACCEL, D_BF, D_HAT_HEIGHT, D_HD, N_MUSCLES
-from brake_env.simulator.integrator import PEAK_NAMES
+from brake_env.envs.rendering import FrameRecorder
+from brake_env.envs.rewards import CRASH_TERMS
+from brake_env.model.pulse import CrashPulse
+from brake_env.params import ModelParams
 
 
 def _mode(value: Any) -> AutoresetMode:
@@ -55,7 +43,7 @@ def _mode(value: Any) -> AutoresetMode:
                          f"{value!r}") from None
 
 
-class _NativeVectorEnv(_common.PicklableRendererMixin, VectorEnv):
+class _NativeVectorEnv(VectorEnv):
     """Autoreset, seeding and info batching around a ``CrashCore``/``PostureCore``."""
 
     core: Any
@@ -78,7 +66,8 @@ class _NativeVectorEnv(_common.PicklableRendererMixin, VectorEnv):
         self._autoreset = np.zeros(num_envs, dtype=np.bool_)
         self._ended = np.ones(num_envs, dtype=np.bool_)
         self._all = np.arange(num_envs, dtype=np.int64)
-        self._renderer = None
+        self._frames = FrameRecorder(self.core.scenario.params, human=False,
+                                     title=type(self).__name__.replace("VectorEnv", "-v0"))
 
     @property
     def np_random_generators(self) -> list[np.random.Generator | None]:
@@ -122,7 +111,7 @@ class _NativeVectorEnv(_common.PicklableRendererMixin, VectorEnv):
     # ---- step ------------------------------------------------------------------------------
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
-        stim = _common.to_stimulation(actions, self.core.raw_stimulation, (self.num_envs,))
+        stim = to_stimulation(actions, self.core.raw_stimulation, (self.num_envs,))
         core = self.core
         mode = self.autoreset_mode
         info: dict[str, Any] = {}
@@ -176,7 +165,16 @@ class _NativeVectorEnv(_common.PicklableRendererMixin, VectorEnv):
         raise NotImplementedError
 
     def close_extras(self, **kwargs: Any) -> None:
+        self._frames.close()
         self.core.close()
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if self.render_mode is None:
+            return None
+        return tuple(self._frames.draw(self._snapshot(i)) for i in range(self.num_envs))
+
+    def _snapshot(self, i: int) -> Any:
+        raise NotImplementedError
 
     def __repr__(self) -> str:
         name = type(self).__name__
@@ -198,8 +196,10 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, num_threads: int | None = None,
-                 **kwargs: Any):
-        self.core = CrashCore(num_envs, num_threads=num_threads, **kwargs)
+                 params: ModelParams | None = None, pulse: CrashPulse | None = None,
+                 config: CrashConfig | None = None, **options: Any):
+        self.config = CrashConfig.from_options(config, **options)
+        self.core = CrashCore(num_envs, params, pulse, self.config, num_threads)
         self._init_spaces(self.core.n, autoreset_mode, render_mode, 25)
         self.dt = self.core.dt
 
@@ -208,7 +208,7 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
             self.core.observe_rows(np.ascontiguousarray(rows, dtype=np.int64))
 
     def _terminated(self) -> np.ndarray:
-        return self.core.I[:, I_DONE] != 0
+        return self.core.rows.done.copy()
 
     def _reset_info(self, info: dict[str, Any], rows: np.ndarray) -> None:
         if len(rows):
@@ -219,100 +219,54 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
         n = self.num_envs
         mask = np.zeros(n, dtype=np.bool_)
         mask[rows] = True
-        for k, name in enumerate(TERM_NAMES):
+        for k, name in enumerate(CRASH_TERMS):
             values = np.zeros(n)
             values[rows] = core.terms[rows, k]
             _masked(info, f"reward_{name}", values, mask)
         self._common_info(info, rows)
-        for i in rows[core.I[rows, I_DONE] != 0]:
+        for i in rows[core.rows.done[rows]]:
             self._add_info(info, {"summary": core.summary(int(i))}, int(i))
 
     def _common_info(self, info: dict[str, Any], rows: np.ndarray) -> None:
-        """Per-step keys of ``CrashCore.info_row`` as masked arrays (vectorized)."""
+        """Per-step keys of ``CrashCore.info_row`` as masked arrays."""
         core = self.core
-        S, I = core.S, core.I
         n = self.num_envs
         mask = info.get("_time")
         mask = np.zeros(n, dtype=np.bool_) if mask is None else mask.copy()
         mask[rows] = True
-        t0 = core.C[C_T0]
 
-        def put(key: str, values: np.ndarray, dtype: Any, m: np.ndarray = mask,
+        def put(key: str, values: np.ndarray, m: np.ndarray = mask,
                 where: np.ndarray = rows) -> None:
             arr = info.get(key)
             if arr is None:
-                arr = np.zeros((n, *values.shape[1:]), dtype=dtype)
+                arr = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
             arr[where] = values
             info[key] = arr
             info[f"_{key}"] = m.copy()
 
-        t = t0 + I[rows, I_K] * core.dt
-        done = I[rows, I_DONE] != 0
-        t = np.where(done, np.minimum(t, S[rows, S_T_END]), t) - t0
-        impacted = I[rows, I_IMPACTED] != 0
-        put("time", t, np.float64)
-        put("time_to_impact", core.tti[rows] - t, np.float64)
-        put("impacted", impacted, np.bool_)
-        put("pedal_force", S[rows, S_DIAG + D_BF], np.float64)
-        put("heel_distance", S[rows, S_DIAG + D_HD], np.float64)
-        put("hat_com_height", S[rows, S_DIAG + D_HAT_HEIGHT], np.float64)
-        put("vehicle_acceleration", S[rows, S_DIAG + D_ACCEL], np.float64)
-        put("target_pedal_force", S[rows, S_TARGET], np.float64)
-        put("stimulation", S[rows, S_U:S_U + N_MUSCLES], np.float64)
-        for k, name in enumerate(PEAK_NAMES):
-            put(f"peak_{name}", np.where(impacted, S[rows, S_PEAK + k], 0.0), np.float64)
-        put("unstable", I[rows, I_STATUS] != 0, np.bool_)
-        hit = rows[impacted]
+        for key, values in core.info_arrays(rows).items():
+            put(key, values)
+        hit = rows[core.rows.impacted[rows]]
         if len(hit):
             pmask = info.get("_pre_impact_pedal_force")
             pmask = np.zeros(n, dtype=np.bool_) if pmask is None else pmask.copy()
             pmask[hit] = True
-            pr = core.scenario.params.protocol
-            d = S[hit, S_DIAG_IMPACT:]
-            y = S[hit, S_Y_IMPACT:]
-            bf, hd, hat = d[:, D_BF], d[:, D_HD], d[:, D_HAT_HEIGHT]
-            values = {
-                "pedal_force": bf, "heel_distance": hd, "hip_angle": np.degrees(y[:, 3]),
-                "knee_angle": np.degrees(y[:, 4]), "ankle_angle": np.degrees(y[:, 5]),
-                "hat_com_height": hat,
-            }
-            bad_bf = ~((bf >= 0.0) & (bf <= pr.max_pedal_force))
-            bad_hd = ~((hd >= 0.0) & (hd <= pr.max_heel_distance))
-            bad_hat = ~(hat < pr.max_hat_com_height)
-            reasons = np.empty(len(hit), dtype=object)
-            for j in range(len(hit)):
-                reasons[j] = tuple(r for r, bad in (("pedal_force", bad_bf[j]),
-                                                    ("heel_distance", bad_hd[j]),
-                                                    ("hat_com_height", bad_hat[j])) if bad)
-            values["accepted"] = ~(bad_bf | bad_hd | bad_hat)
-            values["rejection_reasons"] = reasons
-            for name, v in values.items():
-                put(f"pre_impact_{name}", v, v.dtype, pmask, hit)
+            pre = [core.pre_impact[i] for i in hit]
+            for name in pre[0]:
+                if name == "rejection_reasons":
+                    values = np.empty(len(hit), dtype=object)
+                    values[:] = [p[name] for p in pre]
+                else:
+                    values = np.array([p[name] for p in pre])
+                put(f"pre_impact_{name}", values, pmask, hit)
 
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            return None
-        from brake_env.envs.rendering import Renderer, Snapshot
-        from brake_env.simulator.batch import S_PEAK as SP
-        from brake_env.simulator.batch import S_Y
-
-        core = self.core
-        if self._renderer is None:
-            self._renderer = Renderer(core.scenario.params, title="BrakeCrash-v0")
-        frames = []
-        for i in range(self.num_envs):
-            t = core.time_of(i)
-            t_imp = float(core.tti[i])
-            frames.append(self._renderer.draw(Snapshot(
-                t, core.S[i, S_Y:S_Y + 9].copy(), core.S[i, S_DIAG:].copy(),
-                bool(core.I[i, I_IMPACTED]), t - t_imp, float(core.S[i, S_TARGET]),
-                core.S[i, SP:SP + 5].copy())))
-        return tuple(frames)
+    def _snapshot(self, i: int) -> Any:
+        return self.core.snapshot(i)
 
 
 class BrakePostureVectorEnv(_NativeVectorEnv):
-    """N BrakePosture-v0 environments: the trials of a step run in two compiled calls
-    (braking, crash) over the CPU cores.
+    """N BrakePosture-v0 environments: the trials of a step run in one compiled call over the
+    CPU cores.
 
     Accepts every argument of :class:`~brake_env.envs.posture.BrakePostureEnv` plus
     ``num_envs``, ``autoreset_mode`` and ``num_threads``.
@@ -320,9 +274,15 @@ class BrakePostureVectorEnv(_NativeVectorEnv):
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, num_threads: int | None = None,
-                 **kwargs: Any):
-        self.core = PostureCore(num_envs, num_threads=num_threads, **kwargs)
+                 params: ModelParams | None = None, pulse: CrashPulse | None = None,
+                 config: PostureConfig | None = None, **options: Any):
+        self.config = PostureConfig.from_options(config, **options)
+        self.core = PostureCore(num_envs, params, pulse, self.config, num_threads)
         self._init_spaces(self.core.n, autoreset_mode, render_mode, 1)
+        self._stepped = np.zeros(self.core.n, dtype=np.bool_)
+
+    def _after_reset(self, rows: np.ndarray) -> None:
+        self._stepped[rows] = False
 
     def _terminated(self) -> np.ndarray:
         return np.ones(self.num_envs, dtype=np.bool_)
@@ -335,25 +295,12 @@ class BrakePostureVectorEnv(_NativeVectorEnv):
             self._add_info(info, self.core.info_reset(int(i)), int(i))
 
     def _step_info(self, info: dict[str, Any], rows: np.ndarray) -> None:
+        self._stepped[rows] = True
         for i in rows:
             self._add_info(info, self.core.info_row(int(i)), int(i))
 
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            return None
-        from brake_env.envs.rendering import Renderer, Snapshot
-        from brake_env.simulator.integrator import N_PEAKS
-
-        core = self.core
-        if self._renderer is None:
-            self._renderer = Renderer(core.scenario.params, title="BrakePosture-v0")
-        frames = []
-        for i in range(self.num_envs):
-            frames.append(self._renderer.draw(Snapshot(
-                1.0, core.y_impact[i, :9].copy() if np.any(core.y_impact[i])
-                else core.scenario.setup.seated[:9].copy(), core.diag[i].copy(), False, 0.0,
-                float(core.target[i]), np.zeros(N_PEAKS))))
-        return tuple(frames)
+    def _snapshot(self, i: int) -> Any:
+        return self.core.snapshot(i, bool(self._stepped[i]))
 
 
 __all__ = ["BrakeCrashVectorEnv", "BrakePostureVectorEnv"]

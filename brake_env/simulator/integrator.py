@@ -15,12 +15,19 @@ Solving with this J costs one 9x9 Cholesky factorisation per step.  Steps adapt 
 absolute/relative tolerance, so the relaxed and braking phases take large steps and the crash
 small ones; no randomness, threads or reductions enter, so results are bitwise reproducible.
 
+The inputs of one call are records, not positional lists (numba-compatible NamedTuples):
+:class:`Schedule` (stimulation ramp, crash pulse, belt rest lengths), :class:`StepControl`
+(tolerances and step limits), :class:`PeakTracker` (running maxima of the crash outputs) and
+:class:`Recording` (buffers for time series); :func:`integrate` returns :class:`IntegrationStats`.
+
 Stimulation follows a ramp schedule: ``u_from`` until ``ramp_start``, linear to ``u_to`` at
 ``ramp_end``, ``u_to`` afterwards (``ramp_start == ramp_end`` is a step).  The vehicle
 acceleration is a uniformly sampled pulse starting at ``pulse_start`` (zero outside it).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -63,35 +70,107 @@ PK_F_AJ = 3
 PK_DORSIFLEXION = 4
 N_PEAKS = 5
 PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion")
+"""Running maxima tracked during the crash: forces (N) and ankle dorsiflexion (deg)."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ)
 
-ST_T = 0
-ST_H = 1
-ST_STATUS = 2
-ST_STEPS = 3
-ST_REJECTED = 4
-ST_EVALS = 5
-ST_RECORDED = 6
-N_STATS = 7
+CORNER_TOLERANCE = 1e-9
+"""Relative overshoot of a step past a schedule corner that still lands on the corner."""
+
+
+class Schedule(NamedTuple):
+    """What drives the model over one call: the stimulation ramp (``u_from`` (6,) until
+    ``ramp_start``, linear to ``u_to`` (6,) at ``ramp_end``, s), the crash pulse (m/s^2,
+    uniformly sampled every ``pulse_dt`` s from ``pulse_start``; empty = none) and the belts'
+    rest lengths (2,) (m; <= 0 while the retractors are unlocked)."""
+
+    u_from: np.ndarray
+    u_to: np.ndarray
+    ramp_start: float
+    ramp_end: float
+    pulse_start: float
+    pulse_dt: float
+    pulse: np.ndarray
+    belt_rest: np.ndarray
+
+
+class StepControl(NamedTuple):
+    """Error control and limits: per-component absolute tolerances (30,), relative tolerance,
+    largest and smallest step (s), most steps per call."""
+
+    atol: np.ndarray
+    rtol: float
+    max_step: float
+    min_step: float
+    max_steps: int
+
+
+class PeakTracker(NamedTuple):
+    """Running maxima (:data:`PEAK_NAMES`) over every accepted state when ``track``:
+    ``values`` (N_PEAKS,) and ``times`` (N_PEAKS,, s after ``ref_time``), updated in place."""
+
+    track: bool
+    ref_time: float
+    values: np.ndarray
+    times: np.ndarray
+
+
+class Recording(NamedTuple):
+    """Buffers for accepted states at least ``min_dt`` apart (s): ``time`` (cap,), ``state``
+    (cap, 30), ``diagnostics`` (cap, N_DIAG); filled until full (capacity 0 = no recording)."""
+
+    time: np.ndarray
+    state: np.ndarray
+    diagnostics: np.ndarray
+    min_dt: float
+
+
+class IntegrationStats(NamedTuple):
+    """Outcome of :func:`integrate`: final time (s), last step size (s), ``STATUS_*``, accepted
+    and rejected steps, derivative evaluations, states written to the recording."""
+
+    t: float
+    h: float
+    status: int
+    steps: int
+    rejected: int
+    evaluations: int
+    recorded: int
 
 
 @kernel
-def stimulation_at(t, u_from, u_to, ramp_start, ramp_end, out):
+def untracked_peaks():
+    """A :class:`PeakTracker` that tracks nothing."""
+    return PeakTracker(False, 0.0, np.zeros(N_PEAKS), np.zeros(N_PEAKS))
+
+
+@kernel
+def no_recording():
+    """A :class:`Recording` of capacity 0."""
+    return Recording(np.zeros(0), np.zeros((0, N_STATE)), np.zeros((0, N_DIAG)), 1.0)
+
+
+@kernel
+def stimulation_at(t, schedule, out):
     """Ramp schedule of the stimulation at time t into out (6,)."""
+    ramp_start = schedule.ramp_start
+    ramp_end = schedule.ramp_end
     if t >= ramp_end:
         w = 1.0
     elif t <= ramp_start:
         w = 0.0
     else:
         w = (t - ramp_start) / (ramp_end - ramp_start)
+    u_from = schedule.u_from
+    u_to = schedule.u_to
     for i in range(out.shape[0]):
         out[i] = u_from[i] + w * (u_to[i] - u_from[i])
 
 
 @kernel
-def vehicle_acceleration_at(t, pulse_start, pulse_dt, pulse):
+def vehicle_acceleration_at(t, schedule):
     """Linear interpolation of the uniformly sampled pulse (m/s^2); zero outside it."""
-    x = (t - pulse_start) / pulse_dt
+    pulse = schedule.pulse
+    x = (t - schedule.pulse_start) / schedule.pulse_dt
     n = pulse.shape[0]
     if pulse.shape[0] == 0 or x < 0.0 or x > n - 1:
         return 0.0
@@ -163,36 +242,33 @@ def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
 
 
 @kernel
-def _observe(t, y, diag, t_ref, track_peaks, peaks, peak_times):
-    if not track_peaks:
+def _observe(t, y, diag, tracker):
+    if not tracker.track:
         return
-    for p in range(4):
+    peaks = tracker.values
+    peak_times = tracker.times
+    for p in range(len(_PEAK_DIAG)):
         value = diag[_PEAK_DIAG[p]]
         if value > peaks[p]:
             peaks[p] = value
-            peak_times[p] = t - t_ref
+            peak_times[p] = t - tracker.ref_time
     dorsi = y[5] * 180.0 / np.pi
     if dorsi > peaks[PK_DORSIFLEXION]:
         peaks[PK_DORSIFLEXION] = dorsi
-        peak_times[PK_DORSIFLEXION] = t - t_ref
+        peak_times[PK_DORSIFLEXION] = t - tracker.ref_time
 
 
 @kernel
-def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse_start,
-              pulse_dt, pulse, belt_rest, atol, rtol, max_step, min_step, max_steps,
-              track_peaks, peak_ref_time, peaks, peak_times, rec_t, rec_y, rec_diag,
-              rec_min_dt, diag_out, stats):
-    """Integrate y (30,, in place) from t0 to t_end.
+def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, diag_out):
+    """Integrate y (30,, in place) from t0 to t_end (s) with first step h0 (s).
 
-    ``peaks``/``peak_times`` (N_PEAKS,) are updated with running maxima over every accepted state
-    when ``track_peaks`` (times relative to ``peak_ref_time``).  Accepted states at least
-    ``rec_min_dt`` apart are written to ``rec_t``/``rec_y``/``rec_diag`` until they are full
-    (capacity 0 = no recording).  ``diag_out`` receives the diagnostics of the final state and
-    ``stats`` (N_STATS,) the final time, last step size, status, steps, rejections, derivative
-    evaluations and records written.  Returns the status (``STATUS_*``).
+    ``model`` is the :class:`~brake_env.simulator.derivative.CompiledModel`, ``schedule`` a
+    :class:`Schedule`, ``control`` a :class:`StepControl`; ``tracker`` (:class:`PeakTracker`)
+    and ``recording`` (:class:`Recording`) are updated in place; ``diag_out`` (N_DIAG,) receives
+    the diagnostics of the final state.  Returns :class:`IntegrationStats`.
     """
     ws = make_workspace()
-    act_dynamics = model[2][CONST_ACT_DYNAMICS] != 0.0
+    act_dynamics = model.muscle_const[CONST_ACT_DYNAMICS] != 0.0
     ydot = np.empty(N_STATE)
     ydot2 = np.empty(N_STATE)
     k1 = np.empty(N_STATE)
@@ -206,11 +282,16 @@ def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse
     damping = np.empty((N_COORDS, N_COORDS))
     diag_jac = np.empty(N_JAC)
     scratch_jac = np.empty(N_JAC)
-    muscles = model[1]
+    muscles = model.muscles
     chol = np.empty((N_COORDS, N_COORDS))
     rhs_v = np.empty(N_COORDS)
     kv = np.empty(N_COORDS)
     u = np.empty(N_MUSCLES)
+    atol = control.atol
+    rtol = control.rtol
+    max_step = control.max_step
+    min_step = control.min_step
+    belt_rest = schedule.belt_rest
     t = t0
     h = min(h0, max_step)
     status = STATUS_OK
@@ -219,32 +300,32 @@ def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse
     evals = 0
     n_rec = 0
     last_rec = -np.inf
-    capacity = rec_t.shape[0]
+    capacity = recording.time.shape[0]
     while True:
-        stimulation_at(t, u_from, u_to, ramp_start, ramp_end, u)
-        accel = vehicle_acceleration_at(t, pulse_start, pulse_dt, pulse)
+        stimulation_at(t, schedule, u)
+        accel = vehicle_acceleration_at(t, schedule)
         evals += 1
         if not state_derivative(y, u, accel, belt_rest, model, ws, ydot, diag, True, M, damping,
                                 diag_jac):
             status = STATUS_NONFINITE
             break
-        _observe(t, y, diag, peak_ref_time, track_peaks, peaks, peak_times)
-        if n_rec < capacity and (t - last_rec >= rec_min_dt or t >= t_end):
-            rec_t[n_rec] = t
-            rec_y[n_rec] = y
-            rec_diag[n_rec] = diag
+        _observe(t, y, diag, tracker)
+        if n_rec < capacity and (t - last_rec >= recording.min_dt or t >= t_end):
+            recording.time[n_rec] = t
+            recording.state[n_rec] = y
+            recording.diagnostics[n_rec] = diag
             n_rec += 1
             last_rec = t
         if t >= t_end:
             break
-        if steps >= max_steps:
+        if steps >= control.max_steps:
             status = STATUS_MAX_STEPS
             break
         while True:
             h = min(h, max_step)
             # Land exactly on the ramp's corners and on t_end: the schedule is not smooth there.
-            for corner in (ramp_start, ramp_end, t_end):
-                if t < corner < t + h * (1.0 + 1e-9):
+            for corner in (schedule.ramp_start, schedule.ramp_end, t_end):
+                if t < corner < t + h * (1.0 + CORNER_TOLERANCE):
                     h = corner - t
             t_new = t + h
             if not _factor(M, damping, diag_jac, muscles, h, chol):
@@ -257,8 +338,8 @@ def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse
             _solve_stage(ydot, h, M, diag_jac, muscles, chol, rhs_v, kv, k1, act_dynamics)
             for i in range(N_STATE):
                 y2[i] = y[i] + h * k1[i]
-            stimulation_at(t_new, u_from, u_to, ramp_start, ramp_end, u)
-            accel = vehicle_acceleration_at(t_new, pulse_start, pulse_dt, pulse)
+            stimulation_at(t_new, schedule, u)
+            accel = vehicle_acceleration_at(t_new, schedule)
             evals += 1
             ok = state_derivative(y2, u, accel, belt_rest, model, ws, ydot2, diag2, False, M2,
                                   damping, scratch_jac)
@@ -291,11 +372,11 @@ def integrate(y, t0, t_end, h0, model, u_from, u_to, ramp_start, ramp_end, pulse
             break
     for i in range(N_DIAG):
         diag_out[i] = diag[i]
-    stats[ST_T] = t
-    stats[ST_H] = h
-    stats[ST_STATUS] = status
-    stats[ST_STEPS] = steps
-    stats[ST_REJECTED] = rejected
-    stats[ST_EVALS] = evals
-    stats[ST_RECORDED] = n_rec
-    return status
+    return IntegrationStats(t, h, status, steps, rejected, evals, n_rec)
+
+
+__all__ = [
+    "N_PEAKS", "PEAK_NAMES", "STATUS_MESSAGES", "STATUS_OK",
+    "IntegrationStats", "PeakTracker", "Recording", "Schedule", "StepControl", "integrate",
+    "no_recording", "untracked_peaks",
+]

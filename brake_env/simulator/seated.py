@@ -40,7 +40,8 @@ from brake_env.simulator.derivative import (
     CompiledModel,
     compile_model,
 )
-from brake_env.simulator.integrator import N_PEAKS, N_STATS, integrate
+from brake_env.simulator.integrator import Schedule, integrate, no_recording, untracked_peaks
+from brake_env.simulator.protocol import compile_protocol
 
 INITIAL_PENETRATION = 0.003
 """Penetration (m) of the contact landmarks in the fitted starting posture."""
@@ -123,26 +124,16 @@ def code_digest() -> str:
     return h.hexdigest()[:12]
 
 
-def absolute_tolerances(params: ModelParams) -> np.ndarray:
-    """Per-component absolute tolerances (30,) of the state, from ``params.integrator``."""
-    it = params.integrator
-    return np.concatenate([np.full(N_COORDS, it.atol_position),
-                           np.full(N_COORDS, it.atol_velocity),
-                           np.full(N_MUSCLES, it.atol_muscle_length),
-                           np.full(N_MUSCLES, it.atol_activation)])
-
-
 def _relax(y: np.ndarray, model: CompiledModel, params: ModelParams) -> int:
     """Integrate y in place over the seated phase: stimulation at the floor, no pulse, belts
     unlocked.  Returns the integrator status."""
-    it = params.integrator
-    u = np.full(N_MUSCLES, params.muscles.min_stimulation)
-    empty = np.zeros(0)
-    return integrate(y, 0.0, params.protocol.seated_duration, it.max_step, tuple(model), u, u,
-                     0.0, 0.0, 0.0, 1.0, empty, np.zeros(2), absolute_tolerances(params),
-                     it.rtol, it.max_step, it.min_step, it.max_steps, False, 0.0,
-                     np.zeros(N_PEAKS), np.zeros(N_PEAKS), empty, np.zeros((0, N_STATE)),
-                     np.zeros((0, N_DIAG)), 1.0, np.zeros(N_DIAG), np.zeros(N_STATS))
+    protocol = compile_protocol(params)
+    u = np.full(N_MUSCLES, protocol.u_min)
+    # The pulse interval is irrelevant without samples; 1 s keeps the division finite.
+    schedule = Schedule(u, u, 0.0, 0.0, 0.0, 1.0, np.zeros(0), np.zeros(2))
+    stats = integrate(y, 0.0, protocol.t_seated, protocol.braking.max_step, model, schedule,
+                      protocol.braking, untracked_peaks(), no_recording(), np.zeros(N_DIAG))
+    return stats.status
 
 
 def _cache_file(params: ModelParams) -> Path | None:

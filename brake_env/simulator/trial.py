@@ -3,16 +3,17 @@
 A trial starts from the cached relaxed seated state at t = 2.0 s, ramps the six stimulations
 linearly to their targets over 0.5 s, holds them for 0.5 s, and at t = 3.0 s (impact) the
 retractors lock and the crash pulse is applied for its duration plus a margin, with the
-stimulation held.  :func:`simulate_trial` runs one; :func:`simulate_trials` runs many on a thread
-pool (the compiled integrator releases the GIL), bitwise identical to one at a time.
+stimulation held (:mod:`brake_env.simulator.protocol`).  :func:`simulate_trial` runs one,
+:func:`simulate_trials` many over the CPU cores; both are clients of the one row kernel
+:func:`~brake_env.simulator.batch.trial_rows`, so a batch is bitwise identical to one trial at a
+time.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,38 +22,28 @@ import pandas as pd
 
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
-from brake_env.simulator.derivative import (
-    D_BF,
-    D_HAT_HEIGHT,
-    D_HD,
-    DIAG_NAMES,
-    N_DIAG,
-    N_MUSCLES,
-    N_STATE,
-    SC_LAP_AX,
-    SC_SH_AX,
-    CompiledModel,
-    compile_model,
+from brake_env.simulator.batch import (
+    CRASH_MODES,
+    TrialBatch,
+    allocate_trials,
+    record_capacity,
+    trial_rows,
 )
-from brake_env.simulator.integrator import (
-    N_PEAKS,
-    N_STATS,
-    PEAK_NAMES,
-    ST_RECORDED,
-    STATUS_MESSAGES,
-    STATUS_OK,
-    integrate,
+from brake_env.simulator.derivative import DIAG_NAMES, N_MUSCLES, CompiledModel, compile_model
+from brake_env.simulator.integrator import STATUS_MESSAGES, STATUS_OK
+from brake_env.simulator.protocol import (
+    UNSTABLE_PRE_IMPACT,
+    Protocol,
+    compile_protocol,
+    crash_end_time,
+    peak_values,
+    pre_impact_variables,
+    resample_pulse,
+    result_columns,
+    result_row,
 )
-from brake_env.simulator.seated import absolute_tolerances, seated_state
-
-PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
-                    "hat_com_height")
-"""Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
-HAT COM height above the seat bight (m)."""
-REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
-STIMULATION_COLUMNS = tuple(f"u_{name}" for name in MUSCLE_NAMES)
-RECORD_MIN_DT = 1e-4
-"""Smallest interval (s) between recorded samples with ``record=True``."""
+from brake_env.simulator.runner import ThreadRunner
+from brake_env.simulator.seated import seated_state
 
 
 @dataclass
@@ -84,7 +75,8 @@ class TrialRecord:
 class TrialResult:
     """Outcome of one trial.
 
-    ``pre_impact``: :data:`PRE_IMPACT_NAMES` (N, m, deg), ``accepted``, ``rejection_reasons``.
+    ``pre_impact``: :data:`~brake_env.simulator.protocol.PRE_IMPACT_NAMES` (N, m, deg),
+    ``accepted``, ``rejection_reasons``.
     ``peaks``: F_RF, F_AT, F_CF, F_AJ (N), peak_dorsiflexion (deg) and ``t_<name>`` (s after
     impact); empty when the crash was not run.  ``unstable`` with ``status`` says why a phase
     could not be integrated; the numbers of an unstable phase are not reported.
@@ -100,21 +92,8 @@ class TrialResult:
 
     def to_row(self) -> dict[str, Any]:
         """One flat row (the columns of :func:`simulate_trials`)."""
-        row: dict[str, Any] = dict(zip(STIMULATION_COLUMNS, self.stimulation.tolist(),
-                                            strict=True))
-        for name in PRE_IMPACT_NAMES:
-            row[name] = self.pre_impact.get(name, math.nan)
-        row["accepted"] = bool(self.pre_impact.get("accepted", False))
-        reasons = self.pre_impact.get("rejection_reasons", ())
-        for reason in REJECTION_REASONS:
-            row[f"rejected_{reason}"] = reason in reasons
-        for name in PEAK_NAMES:
-            row[name] = self.peaks.get(name, math.nan)
-            row[f"t_{name}"] = self.peaks.get(f"t_{name}", math.nan)
-        row["crashed"] = bool(self.peaks)
-        row["unstable"] = self.unstable
-        row["status"] = self.status
-        return row
+        return result_row(self.stimulation, self.pre_impact, self.peaks, self.unstable,
+                          self.status)
 
     def to_json_dict(self) -> dict[str, Any]:
         def clean(v: Any) -> Any:
@@ -146,141 +125,104 @@ def validate_stimulation(stimulation: Any) -> np.ndarray:
     return u
 
 
-class _Setup:
-    """Per-parameter-set arrays shared by every trial (read-only, safe across threads)."""
+@dataclass(frozen=True, eq=False)
+class TrialSetup:
+    """Everything the trials of one parameter set and pulse share (read-only, thread-safe):
+    the compiled model and protocol, the relaxed seated state (30,), the pulse and its samples
+    on the integrator's grid, and the end of the crash window (s)."""
 
-    def __init__(self, params: ModelParams, pulse: CrashPulse):
-        self.params = params
-        self.model: CompiledModel = compile_model(params)
-        self.model_tuple = tuple(self.model)
-        self.seated = seated_state(params)
-        self.atol = absolute_tolerances(params)
-        dt = params.integrator.pulse_sample_dt
-        n = int(math.floor(pulse.duration / dt)) + 1
-        grid = np.arange(n) * dt
-        self.pulse_dt = dt
-        self.pulse = np.interp(grid, pulse.time, pulse.acceleration)
-        self.pulse_model = pulse
-        pr = params.protocol
-        self.t_seated = pr.seated_duration
-        self.t_ramp_end = pr.seated_duration + pr.ramp_duration
-        self.t_impact = pr.impact_time
-        self.t_end = pr.impact_time + pulse.duration + pr.crash_margin
+    params: ModelParams
+    pulse: CrashPulse
+    model: CompiledModel
+    protocol: Protocol
+    seated: np.ndarray
+    pulse_samples: np.ndarray
+    t_end: float
 
-
-def belt_rest_lengths(y: np.ndarray, model: CompiledModel, slack: float) -> np.ndarray:
-    """Lap and shoulder belt rest lengths (m) when the retractors lock in state y."""
-    sc = model.scalars
-    x, yy, th = y[0], y[1], y[2]
-    c, s = math.cos(th), math.sin(th)
-    out = np.zeros(2)
-    for b, off in enumerate((SC_LAP_AX, SC_SH_AX)):
-        px = x + c * sc[off + 2] - s * sc[off + 3]
-        py = yy + s * sc[off + 2] + c * sc[off + 3]
-        out[b] = math.hypot(sc[off] - px, sc[off + 1] - py) + slack
-    return out
+    def allocate(self, n: int, record: bool = False) -> TrialBatch:
+        """A :class:`~brake_env.simulator.batch.TrialBatch` of n rows on this pulse."""
+        cap = record_capacity(self.protocol, self.t_end - self.protocol.t_impact) if record else 0
+        trials = allocate_trials(n, self.pulse_samples, cap)
+        trials.t_end[:] = self.t_end
+        return trials
 
 
-def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Any) -> dict[str, Any]:
-    """Pre-impact variables (SPEC section 7) from the diagnostics and state at impact, with the
-    acceptance decision and the reasons for a rejection (names in :data:`REJECTION_REASONS`)."""
-    pre: dict[str, Any] = {
-        "pedal_force": float(diag[D_BF]),
-        "heel_distance": float(diag[D_HD]),
-        "hip_angle": math.degrees(y[3]),
-        "knee_angle": math.degrees(y[4]),
-        "ankle_angle": math.degrees(y[5]),
-        "hat_com_height": float(diag[D_HAT_HEIGHT]),
-    }
-    reasons = []
-    if not 0.0 <= pre["pedal_force"] <= protocol.max_pedal_force:
-        reasons.append("pedal_force")
-    if not 0.0 <= pre["heel_distance"] <= protocol.max_heel_distance:
-        reasons.append("heel_distance")
-    if not pre["hat_com_height"] < protocol.max_hat_com_height:
-        reasons.append("hat_com_height")
-    pre["accepted"] = not reasons
-    pre["rejection_reasons"] = tuple(reasons)
-    return pre
+_SETUPS: dict[tuple[str, str], TrialSetup] = {}
+_SETUPS_LOCK = threading.Lock()
+_MAX_SETUPS = 16
 
 
-def _run(setup: _Setup, u: np.ndarray, record: bool, crash: str) -> TrialResult:
-    p = setup.params
-    it = p.integrator
-    y = setup.seated.copy()
-    u_min = np.full(N_MUSCLES, p.muscles.min_stimulation)
-    u_target = np.maximum(u, p.muscles.min_stimulation)
-    records = []
-
-    def buffers(duration: float, max_step: float) -> tuple[np.ndarray, ...]:
-        cap = int(duration / min(RECORD_MIN_DT, max_step)) + 16 if record else 0
-        return np.zeros(cap), np.zeros((cap, N_STATE)), np.zeros((cap, N_DIAG))
-
-    def phase(t0: float, t1: float, u_from: np.ndarray, belts: np.ndarray, max_step: float,
-              track: bool, peaks: np.ndarray, times: np.ndarray) -> tuple[int, np.ndarray]:
-        rec = buffers(t1 - t0, max_step)
-        diag = np.zeros(N_DIAG)
-        stats = np.zeros(N_STATS)
-        status = integrate(y, t0, t1, max_step, setup.model_tuple, u_from, u_target,
-                           setup.t_seated, setup.t_ramp_end, setup.t_impact, setup.pulse_dt,
-                           setup.pulse, belts, setup.atol, it.rtol, max_step, it.min_step,
-                           it.max_steps, track, setup.t_impact, peaks, times, *rec,
-                           RECORD_MIN_DT, diag, stats)
-        if record:
-            n = int(stats[ST_RECORDED])
-            records.append(tuple(r[:n] for r in rec))
-        return status, diag
-
-    none_peaks = np.zeros(N_PEAKS)
-    status, diag = phase(setup.t_seated, setup.t_impact, u_min, np.zeros(2), it.max_step, False,
-                         none_peaks, none_peaks.copy())
-    if status != STATUS_OK:
-        return TrialResult(u, {"accepted": False, "rejection_reasons": ("unstable",)}, {}, True,
-                           f"braking: {STATUS_MESSAGES[status]}", _record(records))
-    pre = pre_impact_variables(diag, y, p.protocol)
-    reasons = pre["rejection_reasons"]
-    impact_state = y.copy()
-    if crash == "none" or (crash == "accepted" and reasons):
-        return TrialResult(u, pre, {}, False, "ok", _record(records), impact_state)
-    peaks = np.full(N_PEAKS, -np.inf)
-    times = np.zeros(N_PEAKS)
-    belts = belt_rest_lengths(y, setup.model, p.belts.slack)
-    status, _ = phase(setup.t_impact, setup.t_end, u_target, belts, it.max_step_crash, True, peaks,
-                      times)
-    if status != STATUS_OK:
-        return TrialResult(u, pre, {}, True, f"crash: {STATUS_MESSAGES[status]}",
-                           _record(records), impact_state)
-    out = {}
-    for k, name in enumerate(PEAK_NAMES):
-        out[name] = float(peaks[k])
-        out[f"t_{name}"] = float(times[k])
-    return TrialResult(u, pre, out, False, "ok", _record(records), impact_state)
-
-
-def _record(records: list[tuple[np.ndarray, ...]]) -> TrialRecord | None:
-    if not records:
-        return None
-    return TrialRecord(np.concatenate([r[0] for r in records]),
-                       np.concatenate([r[1] for r in records]),
-                       np.concatenate([r[2] for r in records]), len(records[0][0]))
-
-
-_SETUPS: dict[tuple[str, str], _Setup] = {}
-
-
-def _setup(params: ModelParams | None, pulse: CrashPulse | None) -> _Setup:
-    params = params or ModelParams()
-    pulse = pulse or half_sine_pulse()
+def trial_setup(params: ModelParams | None = None, pulse: CrashPulse | None = None
+                ) -> TrialSetup:
+    """The (cached) :class:`TrialSetup` of a parameter set (default: SPEC.md) and crash pulse
+    (default: the 61.5 km/h, 100 ms half-sine)."""
+    params = params if params is not None else ModelParams()
+    pulse = pulse if pulse is not None else half_sine_pulse()
     if not isinstance(params, ModelParams):
         raise TypeError(f"params must be a ModelParams, got {type(params).__name__}")
     if not isinstance(pulse, CrashPulse):
         raise TypeError(f"pulse must be a CrashPulse, got {type(pulse).__name__}")
     key = (params.hash, pulse_key(pulse))
-    if key not in _SETUPS:
-        if len(_SETUPS) > 16:
-            _SETUPS.clear()
-        _SETUPS[key] = _Setup(params, pulse)
-    return _SETUPS[key]
+    with _SETUPS_LOCK:
+        setup = _SETUPS.get(key)
+    if setup is None:
+        protocol = compile_protocol(params)
+        setup = TrialSetup(
+            params=params, pulse=pulse, model=compile_model(params), protocol=protocol,
+            seated=seated_state(params),
+            pulse_samples=resample_pulse(pulse, protocol.pulse_dt),
+            t_end=crash_end_time(protocol.t_impact, pulse.duration, protocol.crash_margin))
+        with _SETUPS_LOCK:
+            if len(_SETUPS) >= _MAX_SETUPS:
+                _SETUPS.clear()
+            _SETUPS[key] = setup
+    return setup
+
+
+def trial_result(setup: TrialSetup, trials: TrialBatch, i: int, stimulation: np.ndarray
+                 ) -> TrialResult:
+    """The :class:`TrialResult` of row i of a batch run by
+    :func:`~brake_env.simulator.batch.trial_rows` (``stimulation``: as given, before the
+    floor)."""
+    record = None
+    if trials.record_time.shape[1]:
+        n = int(trials.record_count[i])
+        record = TrialRecord(trials.record_time[i, :n].copy(), trials.record_state[i, :n].copy(),
+                             trials.record_diagnostics[i, :n].copy(),
+                             int(trials.record_impact[i]))
+    braking = int(trials.braking_status[i])
+    if braking != STATUS_OK:
+        return TrialResult(stimulation, dict(UNSTABLE_PRE_IMPACT), {}, True,
+                           f"braking: {STATUS_MESSAGES[braking]}", record)
+    pre = pre_impact_variables(trials.impact_diagnostics[i], trials.impact_state[i],
+                               setup.protocol)
+    impact_state = trials.impact_state[i].copy()
+    crash = int(trials.crash_status[i])
+    if crash != STATUS_OK:
+        return TrialResult(stimulation, pre, {}, True, f"crash: {STATUS_MESSAGES[crash]}",
+                           record, impact_state)
+    peaks = peak_values(trials.peaks[i], trials.peak_times[i]) if trials.crashed[i] else {}
+    return TrialResult(stimulation, pre, peaks, False, "ok", record, impact_state)
+
+
+def _crash_mode(crash: str) -> int:
+    if crash not in CRASH_MODES:
+        raise ValueError(f"crash must be 'always', 'accepted' or 'none', got {crash!r}")
+    return CRASH_MODES[crash]
+
+
+def _run(setup: TrialSetup, stimulations: np.ndarray, crash: str, record: bool,
+         workers: int) -> tuple[TrialBatch, ThreadRunner]:
+    mode = _crash_mode(crash)
+    trials = setup.allocate(len(stimulations), record)
+    trials.stimulation[:] = np.maximum(stimulations, setup.protocol.u_min)
+    runner = ThreadRunner(workers)
+    try:
+        runner.run(trial_rows, np.arange(len(stimulations), dtype=np.int64), trials,
+                   setup.seated, setup.model, setup.protocol, mode)
+    finally:
+        runner.close()
+    return trials, runner
 
 
 def pulse_key(pulse: CrashPulse) -> str:
@@ -304,24 +246,24 @@ def simulate_trial(stimulation: Any, params: ModelParams | None = None,
     crash : ``"always"`` (default), ``"accepted"`` (only for an accepted pre-impact posture) or
         ``"none"``.
     """
-    if crash not in ("always", "accepted", "none"):
-        raise ValueError(f"crash must be 'always', 'accepted' or 'none', got {crash!r}")
+    _crash_mode(crash)
     u = validate_stimulation(stimulation)
-    return _run(_setup(params, pulse), u, record, crash)
+    setup = trial_setup(params, pulse)
+    trials, _ = _run(setup, u[None, :], crash, record, 1)
+    return trial_result(setup, trials, 0, u)
 
 
 def simulate_trials(stimulations: Any, params: ModelParams | None = None,
                     pulse: CrashPulse | None = None, workers: int | None = None,
                     crash: str = "always") -> pd.DataFrame:
-    """Simulate many trials on a thread pool; one DataFrame row per trial, in input order.
+    """Simulate many trials over the CPU cores; one DataFrame row per trial, in input order.
 
     ``stimulations`` is (N, 6) in [0, 1].  Columns: ``u_<muscle>``, the pre-impact variables,
     ``accepted``, ``rejected_<reason>``, the peaks and their times, ``crashed``, ``unstable`` and
     ``status``.  ``workers`` defaults to the number of CPU cores.  Every row is bitwise identical
     to :func:`simulate_trial` on that stimulation, whatever the worker count.
     """
-    if crash not in ("always", "accepted", "none"):
-        raise ValueError(f"crash must be 'always', 'accepted' or 'none', got {crash!r}")
+    _crash_mode(crash)
     try:
         u = np.asarray(stimulations, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -333,25 +275,13 @@ def simulate_trials(stimulations: Any, params: ModelParams | None = None,
             validate_stimulation(row)
         except ValueError as exc:
             raise ValueError(f"stimulations[{i}]: {exc}") from None
-    setup = _setup(params, pulse)
-    workers = workers or os.cpu_count() or 1
-    if workers < 1:
+    if workers is not None and (int(workers) != workers or workers < 1):
         raise ValueError(f"workers must be >= 1, got {workers}")
-    if workers == 1 or len(u) < 2:
-        rows = [_run(setup, row, False, crash).to_row() for row in u]
-    else:
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            rows = [r.to_row() for r in pool.map(lambda row: _run(setup, row, False, crash), u)]
-    return pd.DataFrame(rows, columns=trial_columns())
+    setup = trial_setup(params, pulse)
+    trials, _ = _run(setup, u, crash, False, workers)
+    rows = [trial_result(setup, trials, i, u[i]).to_row() for i in range(len(u))]
+    return pd.DataFrame(rows, columns=result_columns())
 
 
-def trial_columns() -> list[str]:
-    """Column order of :func:`simulate_trials`."""
-    cols = list(STIMULATION_COLUMNS) + list(PRE_IMPACT_NAMES) + ["accepted"]
-    cols += [f"rejected_{r}" for r in REJECTION_REASONS]
-    for name in PEAK_NAMES:
-        cols += [name, f"t_{name}"]
-    return cols + ["crashed", "unstable", "status"]
-
-
-__all__ = ["TrialRecord", "TrialResult", "simulate_trial", "simulate_trials"]
+__all__ = ["TrialRecord", "TrialResult", "TrialSetup", "simulate_trial", "simulate_trials",
+           "trial_setup"]

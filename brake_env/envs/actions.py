@@ -1,0 +1,44 @@
+"""The action space of both environments: six muscle stimulations."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from brake_env.params import MUSCLE_NAMES
+from brake_env.simulator.derivative import N_MUSCLES
+
+
+def action_space(raw_stimulation: bool) -> spaces.Box:
+    """``Box(-1, 1, (6,))`` (``Box(0, 1, (6,))`` for raw stimulations), float32."""
+    low = 0.0 if raw_stimulation else -1.0
+    return spaces.Box(low, 1.0, (N_MUSCLES,), np.float32)
+
+
+def to_stimulation(action: Any, raw_stimulation: bool, batch_shape: tuple[int, ...] = ()
+                   ) -> np.ndarray:
+    """Validate actions and map them to stimulations in [0, 1] (float64).
+
+    ``(a + 1) / 2`` for the default [-1, 1] box, identity for the raw box; finite values outside
+    the box are clipped.  Raises ValueError for a wrong shape or non-finite or non-numeric
+    entries.
+    """
+    shape = (*batch_shape, N_MUSCLES)
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"action must be an array of shape {shape} of numbers "
+                         f"(stimulations of {', '.join(MUSCLE_NAMES)}), got {action!r}") from exc
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape} (one value per muscle: "
+                         f"{', '.join(MUSCLE_NAMES)}), got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    if raw_stimulation:
+        return np.clip(a, 0.0, 1.0)
+    return np.clip((a + 1.0) * 0.5, 0.0, 1.0)
+
+
+__all__ = ["action_space", "to_stimulation"]

@@ -1,0 +1,245 @@
+"""The trial protocol (SPEC section 7), defined once for every client: :func:`simulate_trial`,
+:func:`simulate_trials`, the baseline study and both environments.
+
+- **Timeline**: relaxed seated phase until ``t_seated`` (2 s), stimulation ramp from the floor to
+  the targets until ``t_ramp_end`` (+0.5 s), hold until ``t_impact`` (+0.5 s), crash window of
+  pulse duration + ``crash_margin`` (:func:`crash_end_time`).
+- **Crash pulse**: resampled on the integrator's uniform grid (:func:`resample_pulse`).
+- **Retractor lock**: at impact the belts' rest lengths become the anchor-to-point distances plus
+  the slack (:func:`locked_belt_rest_lengths`).
+- **Pre-impact variables and acceptance**: BF, HD, hip/knee/ankle angles and HAT COM height at
+  impact, and the three acceptance criteria (:func:`rejection_flags`,
+  :func:`pre_impact_variables`).
+- **Outputs**: the running peaks of the crash (:data:`~brake_env.simulator.integrator.PEAK_NAMES`,
+  :func:`peak_values`) and the flat result row (:func:`result_row`).
+
+:class:`Protocol` is the compiled form of these settings, built once per parameter set by
+:func:`compile_protocol`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from brake_env._jit import kernel
+from brake_env.model.body import N_COORDS
+from brake_env.model.pulse import CrashPulse
+from brake_env.params import MUSCLE_NAMES, ModelParams
+from brake_env.simulator.derivative import (
+    D_BF,
+    D_HAT_HEIGHT,
+    D_HD,
+    N_MUSCLES,
+    SC_LAP_AX,
+    SC_SH_AX,
+)
+from brake_env.simulator.integrator import PEAK_NAMES, StepControl
+
+PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
+                    "hat_com_height")
+"""Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
+HAT COM height above the seat bight (m)."""
+
+REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
+"""Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
+that could not be integrated."""
+
+REJECT_PEDAL_FORCE = 1
+REJECT_HEEL_DISTANCE = 2
+REJECT_HAT_COM_HEIGHT = 4
+"""Bits of :func:`rejection_flags`, in :data:`REJECTION_REASONS` order."""
+
+STIMULATION_COLUMNS = tuple(f"u_{name}" for name in MUSCLE_NAMES)
+
+RECORD_MIN_DT = 1e-4
+"""Smallest interval (s) between recorded samples of a trial's time series."""
+
+N_BELTS = 2
+"""Lap belt (0) and shoulder belt (1)."""
+
+HIP_R, KNEE_R, ANKLE_R = 3, 4, 5
+"""Coordinates of the right hip, knee and ankle angles in q."""
+
+
+class Protocol(NamedTuple):
+    """The protocol of one parameter set, as the compiled kernels read it (times in s)."""
+
+    t_seated: float
+    t_ramp_end: float
+    t_impact: float
+    crash_margin: float
+    u_min: float
+    """Stimulation floor (relaxed seated stimulation)."""
+    pulse_dt: float
+    """Sample interval (s) of resampled crash pulses."""
+    belt_slack: float
+    max_pedal_force: float
+    max_heel_distance: float
+    max_hat_com_height: float
+    braking: StepControl
+    """Error control before impact."""
+    crash: StepControl
+    """Error control during the crash (smaller largest step)."""
+
+
+def absolute_tolerances(params: ModelParams) -> np.ndarray:
+    """Per-component absolute tolerances (30,) of the state, from ``params.integrator``."""
+    it = params.integrator
+    return np.concatenate([np.full(N_COORDS, it.atol_position),
+                           np.full(N_COORDS, it.atol_velocity),
+                           np.full(N_MUSCLES, it.atol_muscle_length),
+                           np.full(N_MUSCLES, it.atol_activation)])
+
+
+def compile_protocol(params: ModelParams) -> Protocol:
+    """The :class:`Protocol` of a parameter set."""
+    pr, it = params.protocol, params.integrator
+    atol = absolute_tolerances(params)
+    return Protocol(
+        t_seated=float(pr.seated_duration),
+        t_ramp_end=float(pr.seated_duration + pr.ramp_duration),
+        t_impact=float(pr.impact_time),
+        crash_margin=float(pr.crash_margin),
+        u_min=float(params.muscles.min_stimulation),
+        pulse_dt=float(it.pulse_sample_dt),
+        belt_slack=float(params.belts.slack),
+        max_pedal_force=float(pr.max_pedal_force),
+        max_heel_distance=float(pr.max_heel_distance),
+        max_hat_com_height=float(pr.max_hat_com_height),
+        braking=StepControl(atol, float(it.rtol), float(it.max_step), float(it.min_step),
+                            int(it.max_steps)),
+        crash=StepControl(atol, float(it.rtol), float(it.max_step_crash), float(it.min_step),
+                          int(it.max_steps)),
+    )
+
+
+def resample_pulse(pulse: CrashPulse, dt: float) -> np.ndarray:
+    """The pulse's acceleration (m/s^2) on the uniform grid k dt, k = 0 .. floor(duration/dt)."""
+    n = int(math.floor(pulse.duration / dt)) + 1
+    return np.interp(np.arange(n) * dt, pulse.time, pulse.acceleration)
+
+
+def crash_end_time(t_impact: float, pulse_duration: float, crash_margin: float) -> float:
+    """End (s) of the crash window: impact + pulse duration + margin."""
+    return t_impact + pulse_duration + crash_margin
+
+
+@kernel
+def locked_belt_rest_lengths(y, scalars, slack, out):
+    """Lap and shoulder belt rest lengths (m) into out (2,) when the retractors lock in state y:
+    the anchor-to-point distances plus ``slack``.  ``scalars`` is ``CompiledModel.scalars``."""
+    x = y[0]
+    yy = y[1]
+    c = np.cos(y[2])
+    s = np.sin(y[2])
+    for b in range(N_BELTS):
+        off = SC_LAP_AX if b == 0 else SC_SH_AX
+        # SC_*_AX, _AY, _PX, _PY: anchor (vehicle frame), then the point on the HAT (HAT frame).
+        px = x + c * scalars[off + 2] - s * scalars[off + 3]
+        py = yy + s * scalars[off + 2] + c * scalars[off + 3]
+        out[b] = math.hypot(scalars[off] - px, scalars[off + 1] - py) + slack
+
+
+def belt_rest_lengths(y: np.ndarray, model: Any, slack: float = 0.0) -> np.ndarray:
+    """Lap and shoulder belt rest lengths (2,) (m) when the retractors lock in state y (30,)
+    of a :class:`~brake_env.simulator.derivative.CompiledModel`."""
+    out = np.zeros(N_BELTS)
+    locked_belt_rest_lengths(np.ascontiguousarray(y, dtype=np.float64), model.scalars,
+                             float(slack), out)
+    return out
+
+
+@kernel
+def rejection_flags(diag, protocol):
+    """Acceptance of a pre-impact state (SPEC section 7): 0 if accepted, else the sum of the
+    ``REJECT_*`` bits of the violated criteria (NaN fails every criterion it enters)."""
+    flags = 0
+    bf = diag[D_BF]
+    if not (0.0 <= bf and bf <= protocol.max_pedal_force):
+        flags |= REJECT_PEDAL_FORCE
+    hd = diag[D_HD]
+    if not (0.0 <= hd and hd <= protocol.max_heel_distance):
+        flags |= REJECT_HEEL_DISTANCE
+    if not diag[D_HAT_HEIGHT] < protocol.max_hat_com_height:
+        flags |= REJECT_HAT_COM_HEIGHT
+    return flags
+
+
+def rejection_reasons(flags: int) -> tuple[str, ...]:
+    """Names (in :data:`REJECTION_REASONS`) of the bits set in ``flags``."""
+    bits = (REJECT_PEDAL_FORCE, REJECT_HEEL_DISTANCE, REJECT_HAT_COM_HEIGHT)
+    return tuple(name for name, bit in zip(REJECTION_REASONS[:3], bits, strict=True)
+                 if flags & bit)
+
+
+UNSTABLE_PRE_IMPACT: dict[str, Any] = {"accepted": False, "rejection_reasons": ("unstable",)}
+"""Pre-impact record of a trial whose braking phase could not be integrated."""
+
+
+def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) -> dict[str, Any]:
+    """Pre-impact variables (:data:`PRE_IMPACT_NAMES`) from the diagnostics and state at impact,
+    with the acceptance decision and the reasons for a rejection."""
+    flags = rejection_flags(diag, protocol)
+    return {
+        "pedal_force": float(diag[D_BF]),
+        "heel_distance": float(diag[D_HD]),
+        "hip_angle": math.degrees(y[HIP_R]),
+        "knee_angle": math.degrees(y[KNEE_R]),
+        "ankle_angle": math.degrees(y[ANKLE_R]),
+        "hat_com_height": float(diag[D_HAT_HEIGHT]),
+        "accepted": flags == 0,
+        "rejection_reasons": rejection_reasons(flags),
+    }
+
+
+def peak_values(values: np.ndarray, times: np.ndarray) -> dict[str, float]:
+    """Peaks as a dict: ``<name>`` (N or deg) and ``t_<name>`` (s after impact) for each of
+    :data:`PEAK_NAMES`."""
+    out = {}
+    for k, name in enumerate(PEAK_NAMES):
+        out[name] = float(values[k])
+        out[f"t_{name}"] = float(times[k])
+    return out
+
+
+def result_row(stimulation: np.ndarray, pre_impact: dict[str, Any] | None,
+               peaks: dict[str, float], unstable: bool, status: str) -> dict[str, Any]:
+    """The flat result row of a trial or episode (columns :func:`result_columns`): stimulation,
+    pre-impact variables, acceptance and its reasons, peaks and their times (NaN when the crash
+    was not run or failed), ``crashed``, ``unstable``, ``status``."""
+    pre = pre_impact or {}
+    row: dict[str, Any] = dict(zip(STIMULATION_COLUMNS, np.asarray(stimulation).tolist(),
+                                   strict=True))
+    for name in PRE_IMPACT_NAMES:
+        row[name] = float(pre.get(name, math.nan))
+    row["accepted"] = bool(pre.get("accepted", False))
+    reasons = pre.get("rejection_reasons", ())
+    for reason in REJECTION_REASONS:
+        row[f"rejected_{reason}"] = reason in reasons
+    for name in PEAK_NAMES:
+        row[name] = peaks.get(name, math.nan)
+        row[f"t_{name}"] = peaks.get(f"t_{name}", math.nan)
+    row["crashed"] = bool(peaks)
+    row["unstable"] = bool(unstable)
+    row["status"] = status
+    return row
+
+
+def result_columns() -> list[str]:
+    """Column order of :func:`result_row` (and of :func:`simulate_trials`)."""
+    cols = list(STIMULATION_COLUMNS) + list(PRE_IMPACT_NAMES) + ["accepted"]
+    cols += [f"rejected_{r}" for r in REJECTION_REASONS]
+    for name in PEAK_NAMES:
+        cols += [name, f"t_{name}"]
+    return cols + ["crashed", "unstable", "status"]
+
+
+__all__ = [
+    "PRE_IMPACT_NAMES", "RECORD_MIN_DT", "REJECTION_REASONS", "STIMULATION_COLUMNS", "Protocol",
+    "absolute_tolerances", "belt_rest_lengths", "compile_protocol", "crash_end_time",
+    "locked_belt_rest_lengths", "peak_values", "pre_impact_variables", "rejection_flags",
+    "rejection_reasons", "resample_pulse", "result_columns", "result_row",
+]
