@@ -36,14 +36,14 @@ class SymbolicModel:
         u = me.dynamicsymbols("u0:9")
         accel, grav = sympy.symbols("a_vehicle g")
         N = me.ReferenceFrame("N")
-        O = me.Point("O")
-        O.set_vel(N, 0)
+        fixed_point = me.Point("O")
+        fixed_point.set_vel(N, 0)
 
         # Frames: HAT absolute angle q2; thigh = HAT + hip; shank = thigh + knee; foot = shank +
         # ankle (relative rotations about z compose into sums of angles).
         hat = me.ReferenceFrame("HAT")
         hat.orient_axis(N, N.z, q[2])
-        hip = O.locatenew("hip", q[0] * N.x + q[1] * N.y)
+        hip = fixed_point.locatenew("hip", q[0] * N.x + q[1] * N.y)
 
         # (frame, origin point, COM local (x, y), mass, inertia about COM)
         segments = [(hat, hip, (0.0, 0.626 * b.hat.length), b.hat.mass, b.hat.inertia)]
@@ -68,7 +68,7 @@ class SymbolicModel:
         potential = sympy.Integer(0)
         for k, (frame, origin, (cx, cy), mass, inertia) in enumerate(segments):
             com = origin.locatenew(f"com{k}", cx * frame.x + cy * frame.y)
-            vel = com.pos_from(O).dt(N).xreplace(qdot_to_u)
+            vel = com.pos_from(fixed_point).dt(N).xreplace(qdot_to_u)
             com.set_vel(N, vel)
             omega = frame.ang_vel_in(N).xreplace(qdot_to_u)
             frame.set_ang_vel(N, omega)
@@ -79,7 +79,7 @@ class SymbolicModel:
             loads.append((com, -mass * accel * N.x - mass * grav * N.y))
             kinetic += sympy.Rational(1, 2) * (mass * vel.dot(vel)
                                                + inertia * omega.dot(N.z) ** 2)
-            potential += mass * grav * com.pos_from(O).dot(N.y)
+            potential += mass * grav * com.pos_from(fixed_point).dot(N.y)
 
         kane = me.KanesMethod(N, q_ind=list(q), u_ind=list(u),
                               kd_eqs=[qi.diff() - ui for qi, ui in zip(q, u, strict=True)])

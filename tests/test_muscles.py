@@ -81,7 +81,7 @@ def test_constants(tables):
 # Force-length
 
 
-@pytest.mark.parametrize("l, w, expected", [
+@pytest.mark.parametrize("length, w, expected", [
     (1.2, 0.625, 1 - (0.2 / 0.625) ** 2),   # 0.8976
     (0.5, 0.625, 1 - (0.5 / 0.625) ** 2),   # 0.36
     (1.0, 1.443, 1.0),
@@ -89,10 +89,10 @@ def test_constants(tables):
     (0.3, 1.039, 1 - (0.7 / 1.039) ** 2),
     (1.5, 0.888, 1 - (0.5 / 0.888) ** 2),
 ])
-def test_force_length_hand_values(l, w, expected):
-    f1, df1 = force_length(l, w, GUARD)
+def test_force_length_hand_values(length, w, expected):
+    f1, df1 = force_length(length, w, GUARD)
     assert f1 == pytest.approx(expected, rel=1e-14)
-    assert df1 == pytest.approx(-2 * (l - 1) / w**2, rel=1e-12, abs=1e-15)
+    assert df1 == pytest.approx(-2 * (length - 1) / w**2, rel=1e-12, abs=1e-15)
 
 
 def test_force_length_slope_hand_value():
@@ -100,11 +100,11 @@ def test_force_length_slope_hand_value():
     assert force_length(1.2, 0.625, GUARD)[1] == pytest.approx(-1.024, rel=1e-13)
 
 
-@pytest.mark.parametrize("l, w", [(1.7, 0.625), (0.3, 0.625), (1.625, 0.625), (0.375, 0.625),
+@pytest.mark.parametrize("length, w", [(1.7, 0.625), (0.3, 0.625), (1.625, 0.625), (0.375, 0.625),
                                   (2.5, 1.443), (3.0, 1.039), (0.0, 1.197), (-0.2, 1.443),
                                   (10.0, 0.888)])
-def test_force_length_zero_outside_parabola(l, w):
-    assert force_length(l, w, GUARD) == (0.0, 0.0)
+def test_force_length_zero_outside_parabola(length, w):
+    assert force_length(length, w, GUARD) == (0.0, 0.0)
 
 
 def test_force_length_guard_hand_value():
@@ -131,15 +131,15 @@ def test_force_length_guard_continuity(w):
 def test_force_length_derivative_matches_finite_difference():
     h = 1e-7
     for w in (0.625, 0.888, 1.039, 1.197, 1.443):
-        for l in np.linspace(0.01, 2.4, 97):
-            if abs(l - GUARD) < 2 * h or abs(abs(l - 1) - w) < 1e-3:
+        for length in np.linspace(0.01, 2.4, 97):
+            if abs(length - GUARD) < 2 * h or abs(abs(length - 1) - w) < 1e-3:
                 continue
-            f_plus = force_length(l + h, w, GUARD)[0]
-            f_minus = force_length(l - h, w, GUARD)[0]
+            f_plus = force_length(length + h, w, GUARD)[0]
+            f_minus = force_length(length - h, w, GUARD)[0]
             fd = (f_plus - f_minus) / (2 * h)
-            assert force_length(l, w, GUARD)[1] == pytest.approx(fd, rel=1e-6, abs=1e-7), (w, l)
-            assert force_length(l, w, GUARD)[0] == pytest.approx(f1_reference(l, w), rel=1e-13,
-                                                                abs=1e-16)
+            f1, df1 = force_length(length, w, GUARD)
+            assert df1 == pytest.approx(fd, rel=1e-6, abs=1e-7), (w, length)
+            assert f1 == pytest.approx(f1_reference(length, w), rel=1e-13, abs=1e-16)
 
 
 # ---------------------------------------------------------------------------------------------
