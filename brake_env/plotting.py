@@ -22,7 +22,7 @@ from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
 from brake_env.injury import DORSIFLEXION_INJURY_DEG
-from brake_env.model.body import segment_points
+from brake_env.model.body import N_COORDS, segment_points
 from brake_env.model.cabin import SURF_AX, SURF_AY, SURF_LENGTH, SURF_TX, SURF_TY, surface_table
 from brake_env.params import ModelParams
 
@@ -82,7 +82,7 @@ def draw_posture(ax: Axes, q: np.ndarray, params: ModelParams | None = None,
     Returns the artists.
     """
     params = params or ModelParams()
-    q = np.asarray(q, dtype=np.float64)[:9]
+    q = np.asarray(q, dtype=np.float64)[:N_COORDS]
     pts = segment_points(q, params)
     artists = []
     light = _lighter(color)
@@ -161,7 +161,7 @@ def trial_figure(result: Any, params: ModelParams | None = None,
     # Cabin and postures.
     draw_cabin(ax_cabin, params)
     if crashed:
-        q_impact = state[start, :9]
+        q_impact = state[start, :N_COORDS]
         impact_label = "at impact (t = 0)"
     else:
         q_impact = state[-1, :9]

@@ -31,6 +31,7 @@ from brake_env.envs.scenario import (
     check_reset_options,
 )
 from brake_env.envs.summary import episode_summary
+from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import COORDINATE_NAMES, MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import D_ACCEL, D_BF, D_HAT_HEIGHT, D_HD, N_MUSCLES, evaluate
@@ -286,9 +287,9 @@ class CrashCore:
         """What a frame of row i shows now."""
         r = self.rows
         t = float(self.elapsed(np.array([i]))[0])
-        return Snapshot(t, r.state[i, :9].copy(), r.diagnostics[i].copy(), bool(r.impacted[i]),
-                        t - float(self.time_to_impact[i]), float(r.target[i]),
-                        r.peaks[i].copy())
+        return Snapshot(t, r.state[i, :N_COORDS].copy(), r.diagnostics[i].copy(),
+                        bool(r.impacted[i]), t - float(self.time_to_impact[i]),
+                        float(r.target[i]), r.peaks[i].copy())
 
     def frames_of_last_step(self, i: int) -> list[Snapshot]:
         """Snapshots of the last step for rendering: the final state before impact, every
@@ -304,7 +305,7 @@ class CrashCore:
             for k in range(n):
                 t = r.record_time[i, k]
                 if t > t_start + 1e-12 and (t >= t_imp or k == n - 1):
-                    out.append(Snapshot(t - t0, r.record_state[i, k, :9].copy(),
+                    out.append(Snapshot(t - t0, r.record_state[i, k, :N_COORDS].copy(),
                                         r.record_diagnostics[i, k].copy(), bool(t >= t_imp),
                                         t - t0 - tti, float(r.target[i]), r.peaks[i].copy()))
             if out:
@@ -545,8 +546,9 @@ class BrakeCrashEnv(gym.Env):
             return self._frames.take_frames()
         snap = self._frames.latest()
         if snap is None:
-            snap = Snapshot(0.0, self.core.seated[:9].copy(), self.core.seated_diag.copy(), False,
-                            -1.0, self.config.target_pedal_force, np.zeros(N_PEAKS))
+            snap = Snapshot(0.0, self.core.seated[:N_COORDS].copy(),
+                            self.core.seated_diag.copy(), False, -1.0,
+                            self.config.target_pedal_force, np.zeros(N_PEAKS))
         if self.render_mode == "human":
             self._frames.draw(snap, show=True)
             return None

@@ -26,6 +26,7 @@ from brake_env.envs.scenario import (
     check_reset_options,
 )
 from brake_env.envs.summary import episode_summary
+from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import DEFAULT_DELTA_V, DEFAULT_PULSE_DURATION, CrashPulse
 from brake_env.params import ModelParams
 from brake_env.simulator.batch import CRASH_ALWAYS, allocate_trials, trial_rows
@@ -158,12 +159,13 @@ class PostureCore:
         if stepped and t.braking_status[i] == STATUS_OK:
             peaks = t.peaks[i] if not self.unstable(i) else np.zeros(N_PEAKS)
             return Snapshot(float(self.scenario.params.protocol.braking_duration),
-                            t.impact_state[i, :9].copy(), t.impact_diagnostics[i].copy(), False,
-                            0.0, float(self.target[i]), peaks)
+                            t.impact_state[i, :N_COORDS].copy(),
+                            t.impact_diagnostics[i].copy(), False, 0.0, float(self.target[i]),
+                            peaks)
         _, diag, _ = evaluate(setup.seated, np.full(N_MUSCLES, self.scenario.u_min),
                               model=setup.model)
-        return Snapshot(0.0, setup.seated[:9].copy(), diag, False, -1.0, float(self.target[i]),
-                        np.zeros(N_PEAKS))
+        return Snapshot(0.0, setup.seated[:N_COORDS].copy(), diag, False, -1.0,
+                        float(self.target[i]), np.zeros(N_PEAKS))
 
     def close(self) -> None:
         self.runner.close()

@@ -38,6 +38,7 @@ CRASH_TERMS = ("tracking", "crash", "effort", "braking", "posture", "unstable")
 
 POSTURE_TERMS = ("crash", "braking", "posture", "unstable")
 """Reward terms of BrakePosture-v0."""
+P_CRASH, P_BRAKING, P_POSTURE, P_UNSTABLE = range(len(POSTURE_TERMS))
 
 CRASH_WEIGHT_DEFAULTS = {"tracking_weight": 5.0, "calcaneal_weight": 1.0, "ankle_weight": 1.0,
                          "effort_weight": 0.1, "braking_weight": 10.0, "posture_weight": 5.0,
@@ -128,14 +129,15 @@ def posture_rewards(rows, peaks, impact_diagnostics, braking_status, crash_statu
         for m in range(len(POSTURE_TERMS)):
             terms[i, m] = 0.0
         if braking_status[i] != 0 or crash_status[i] != 0:
-            terms[i, 3] = -weights.unstable_penalty
+            terms[i, P_UNSTABLE] = -weights.unstable_penalty
         else:
-            terms[i, 0] = crash_force_term(peaks[i, PK_F_CF], peaks[i, PK_F_AJ], weights)
+            terms[i, P_CRASH] = crash_force_term(peaks[i, PK_F_CF], peaks[i, PK_F_AJ], weights)
             braking, posture = constraint_penalties(impact_diagnostics[i], target[i], weights,
                                                     protocol)
-            terms[i, 1] = -braking
-            terms[i, 2] = -posture
-        rew[i] = terms[i, 0] + terms[i, 1] + terms[i, 2] + terms[i, 3]
+            terms[i, P_BRAKING] = -braking
+            terms[i, P_POSTURE] = -posture
+        rew[i] = (terms[i, P_CRASH] + terms[i, P_BRAKING] + terms[i, P_POSTURE]
+                  + terms[i, P_UNSTABLE])
 
 
 __all__ = [

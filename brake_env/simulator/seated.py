@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from brake_env.model.body import N_COORDS, kinematics, point_world
+from brake_env.model.body import N_COORDS, N_SEGMENTS, kinematics, point_world
 from brake_env.model.cabin import (
     FLOORPAN,
     SEAT_BACK,
@@ -65,8 +65,9 @@ def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> 
     model = model or compile_model(params)
     c, b = params.contacts, params.body
     surfaces = model.surfaces
-    buffers = (np.empty(7), np.empty(7), np.empty((7, 2)), np.empty((7, 2)),
-               np.empty((7, 2, N_COORDS)), np.empty((7, N_COORDS)), np.empty((7, 2)))
+    n = N_SEGMENTS
+    buffers = (np.empty(n), np.empty(n), np.empty((n, 2)), np.empty((n, 2)),
+               np.empty((n, 2, N_COORDS)), np.empty((n, N_COORDS)), np.empty((n, 2)))
     landmarks = [(SEG_HAT, x, y, SEAT_BACK) for x, y in c.back_points]
     for seg in (SEG_THIGH_R, SEG_THIGH_L):
         landmarks += [(seg, -c.thigh_offset, 0.0, SEAT_PAN),
