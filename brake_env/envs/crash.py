@@ -210,16 +210,16 @@ class CrashCore:
         self.episode_length[select] += 1
 
     # ---- information ---------------------------------------------------------------------
-    def elapsed(self, select: np.ndarray) -> np.ndarray:
-        """Time since braking onset (s) of the selected rows."""
+    def elapsed(self, select: np.ndarray | slice) -> np.ndarray:
+        """Time since braking onset (s) of the selected rows (indices or a slice)."""
         r = self.rows
         t0 = self.timing.t0
         t = t0 + r.step[select] * self.dt
         return np.where(r.done[select], np.minimum(t, r.t_end[select]), t) - t0
 
-    def info_arrays(self, select: np.ndarray) -> dict[str, np.ndarray]:
-        """The per-step info entries of the selected rows, each an array over them (the reward
-        terms and the pre-impact variables are added by the callers)."""
+    def info_arrays(self, select: np.ndarray | slice) -> dict[str, np.ndarray]:
+        """The per-step info entries of the selected rows (indices or a slice), each an array
+        over them (the reward terms and the pre-impact variables are added by the callers)."""
         r = self.rows
         t = self.elapsed(select)
         impacted = r.impacted[select]
@@ -246,7 +246,7 @@ class CrashCore:
         if stepped:
             for k, name in enumerate(CRASH_TERMS):
                 info[f"reward_{name}"] = float(self.terms[i, k])
-        for key, values in self.info_arrays(np.array([i])).items():
+        for key, values in self.info_arrays(slice(i, i + 1)).items():
             info[key] = values[0].copy() if values.ndim > 1 else _scalar(values[0])
         pre = self.pre_impact[i]
         if pre is not None:
@@ -286,7 +286,7 @@ class CrashCore:
     def snapshot(self, i: int) -> Snapshot:
         """What a frame of row i shows now."""
         r = self.rows
-        t = float(self.elapsed(np.array([i]))[0])
+        t = float(self.elapsed(slice(i, i + 1))[0])
         return Snapshot(t, r.state[i, :N_COORDS].copy(), r.diagnostics[i].copy(),
                         bool(r.impacted[i]), t - float(self.time_to_impact[i]),
                         float(r.target[i]), r.peaks[i].copy())
