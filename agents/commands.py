@@ -13,57 +13,33 @@ from brake_env.cli import (
     EXIT_OK,
     PROG,
     CliError,
+    add_model_arguments,
     error_reason,
+    int_at_least,
     load_params_file,
     load_pulse_file,
     register_command,
 )
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text} is not a positive integer")
-    return value
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text} is negative")
-    return value
-
-
 def _add_study_arguments(p: argparse.ArgumentParser) -> None:
     from agents.baseline import DEFAULT_CHUNK_SIZE
 
-    p.add_argument("--n", type=_positive_int, default=10_000,
+    p.add_argument("--n", type=int_at_least(1), default=10_000,
                    help="number of random stimulation sets (default: 10000)")
-    p.add_argument("--seed", type=_nonnegative_int, default=0,
+    p.add_argument("--seed", type=int_at_least(0), default=0,
                    help="seed of numpy.random.default_rng for the stimulation sets (default: 0)")
     p.add_argument("--out", metavar="DIR", required=True,
                    help="study directory (created; an existing study there is resumed)")
-    p.add_argument("--pulse", metavar="FILE",
-                   help="crash pulse: CSV of time (s), acceleration, or an NHTSA EV5 header "
-                        "(default: 61.5 km/h, 100 ms half-sine)")
-    p.add_argument("--pulse-units", choices=("g", "m/s^2"), default="g",
-                   help="acceleration units of a CSV pulse (default: g)")
-    p.add_argument("--params", metavar="PARAMS.json",
-                   help="model parameters (as written by 'brake-env params --out')")
-    p.add_argument("--chunk-size", type=_positive_int, default=DEFAULT_CHUNK_SIZE, metavar="K",
+    add_model_arguments(p)
+    p.add_argument("--chunk-size", type=int_at_least(1), default=DEFAULT_CHUNK_SIZE, metavar="K",
                    help=f"trials per chunk, the unit of resumption (default: "
                         f"{DEFAULT_CHUNK_SIZE})")
-    p.add_argument("--workers", type=_positive_int, metavar="W",
+    p.add_argument("--workers", type=int_at_least(1), metavar="W",
                    help="simulation threads (default: all cores; with --scheduler: 1 per task)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the chunks on a dask.distributed scheduler, e.g. tcp://host:8786")
-    p.add_argument("--max-chunks", type=_nonnegative_int, metavar="M",
+    p.add_argument("--max-chunks", type=int_at_least(0), metavar="M",
                    help="stop after simulating M chunks (run again to continue)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 

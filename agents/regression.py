@@ -1,18 +1,10 @@
 """Ordinary least squares fit of the publication's Eq. 2 risk map to simulated trials.
 
-For each output y in {F_RF, F_CF, F_AJ} (peak rearfoot, calcaneal and ankle joint force, N)::
-
-    y = a0 + b1 BF + b2 HD + b3 KA
-           + c12 BF HD + c13 BF KA + c23 HD KA
-           + c11 BF^2 + c22 HD^2 + c33 KA^2
-
-with BF the brake pedal force (N), HD the heel distance to the toepan (m) and KA the knee
-angle (deg, clinical convention, negative in flexion), all taken just before impact.
-
-:func:`fit` estimates the coefficients with statsmodels and returns a
-:class:`brake_env.risk.RiskMap`. The model itself (design matrix, published Table 4 map,
-predictions with domain and negative-force flags) lives in :mod:`brake_env.risk`, and the injury
-references used to read the map in :mod:`brake_env.injury`.
+:func:`fit` estimates, for each of F_RF, F_CF and F_AJ (N), the ten coefficients of the quadratic
+in BF (N), HD (m) and KA (deg) with statsmodels and returns a :class:`brake_env.risk.RiskMap`.
+The model itself (the equation, design matrix, published Table 4 map, predictions with domain and
+negative-force flags) lives in :mod:`brake_env.risk`, and the injury references used to read the
+map in :mod:`brake_env.injury`.
 """
 
 from __future__ import annotations

@@ -202,12 +202,9 @@ PEAK_ROWS = (
 )
 
 
-def _add_simulate_arguments(p: argparse.ArgumentParser) -> None:
-    from brake_env.params import MUSCLE_NAMES
-
-    p.add_argument("--stimulation", "-u", nargs="+", required=True, metavar="U",
-                   help="six target stimulations in [0, 1], in the order "
-                        + ", ".join(MUSCLE_NAMES))
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """The options that choose the model and the crash: ``--pulse``, ``--pulse-units`` and
+    ``--params`` (read them with :func:`load_pulse_file` and :func:`load_params_file`)."""
     p.add_argument("--pulse", metavar="FILE",
                    help="crash pulse: CSV of time (s), acceleration, or an NHTSA EV5 header "
                         "(default: 61.5 km/h, 100 ms half-sine)")
@@ -215,6 +212,30 @@ def _add_simulate_arguments(p: argparse.ArgumentParser) -> None:
                    help="acceleration units of a CSV pulse (default: g)")
     p.add_argument("--params", metavar="PARAMS.json",
                    help="model parameters (as written by 'brake-env params --out')")
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse type: a whole number >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{text} is less than {minimum}")
+        return value
+
+    return parse
+
+
+def _add_simulate_arguments(p: argparse.ArgumentParser) -> None:
+    from brake_env.params import MUSCLE_NAMES
+
+    p.add_argument("--stimulation", "-u", nargs="+", required=True, metavar="U",
+                   help="six target stimulations in [0, 1], in the order "
+                        + ", ".join(MUSCLE_NAMES))
+    add_model_arguments(p)
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (the result plus params_hash) and nothing else")
     p.add_argument("--plot", metavar="FILE.png",

@@ -212,6 +212,24 @@ def _commanded(rows, i, j, timing, u_min, out):
 
 
 @kernel
+def _advance(i, rows, t, t_stop, model, schedule, control, tracker, record_dt, diag_out):
+    """Integrate row i from t to t_stop, appending to its recording; on success keep the next
+    step size and the final diagnostics.  Returns the integrator status."""
+    n0 = rows.record_count[i]
+    stats = integrate(rows.state[i], t, t_stop, rows.step_size[i], model, schedule, control,
+                      tracker,
+                      Recording(rows.record_time[i, n0:], rows.record_state[i, n0:],
+                                rows.record_diagnostics[i, n0:], record_dt),
+                      diag_out)
+    rows.evaluations[i] += stats.evaluations
+    rows.record_count[i] = n0 + stats.recorded
+    if stats.status == STATUS_OK:
+        rows.step_size[i] = stats.h
+        rows.diagnostics[i, :] = diag_out
+    return stats.status
+
+
+@kernel
 def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, rew, terms, raw,
               u_from, u_to, diag_out, zero_belts):
     dt = timing.dt
@@ -253,21 +271,13 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
     if not rows.impacted[i]:
         t_stop = t_b if t_imp >= t_b else t_imp
         if t_stop > t:
-            n0 = rows.record_count[i]
-            stats = integrate(
-                y, t, t_stop, rows.step_size[i], model,
-                Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt, pulse,
-                         zero_belts),
-                protocol.braking, PeakTracker(False, t_imp, tracker.values, tracker.times),
-                Recording(rows.record_time[i, n0:], rows.record_state[i, n0:],
-                          rows.record_diagnostics[i, n0:], record_dt),
-                diag_out)
-            status = stats.status
-            rows.evaluations[i] += stats.evaluations
-            rows.record_count[i] = n0 + stats.recorded
+            status = _advance(i, rows, t, t_stop, model,
+                              Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt,
+                                       pulse, zero_belts),
+                              protocol.braking,
+                              PeakTracker(False, t_imp, tracker.values, tracker.times),
+                              record_dt, diag_out)
             if status == STATUS_OK:
-                rows.step_size[i] = stats.h
-                rows.diagnostics[i, :] = diag_out
                 t_pre = t_stop - t
                 bf_pre = diag_out[D_BF]
                 t = t_stop
@@ -283,21 +293,11 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
             terms[i, R_POSTURE] = -posture
     # Crash part of the interval.
     if status == STATUS_OK and rows.impacted[i] and t_b > t:
-        n0 = rows.record_count[i]
-        stats = integrate(
-            y, t, t_b, rows.step_size[i], model,
-            Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt, pulse,
-                     rows.belt_rest[i]),
-            protocol.crash, tracker,
-            Recording(rows.record_time[i, n0:], rows.record_state[i, n0:],
-                      rows.record_diagnostics[i, n0:], record_dt),
-            diag_out)
-        status = stats.status
-        rows.evaluations[i] += stats.evaluations
-        rows.record_count[i] = n0 + stats.recorded
+        status = _advance(i, rows, t, t_b, model,
+                          Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt,
+                                   pulse, rows.belt_rest[i]),
+                          protocol.crash, tracker, record_dt, diag_out)
         if status == STATUS_OK:
-            rows.step_size[i] = stats.h
-            rows.diagnostics[i, :] = diag_out
             cf = max(rows.peaks[i, PK_F_CF], 0.0)
             aj = max(rows.peaks[i, PK_F_AJ], 0.0)
             d_cf = cf - rows.credited[i, 0]
