@@ -366,7 +366,14 @@ class ModelParams:
             unknown = set(values) - {f.name for f in dataclasses.fields(group)}
             if unknown:
                 raise ValueError(f"{type(group).__name__} has no parameter(s) {sorted(unknown)}")
-            changed[name] = dataclasses.replace(group, **values)
+            coerced = {}
+            for key, value in values.items():
+                sub = _DATACLASS_FIELDS.get((type(group), key))
+                if sub is not None and isinstance(value, dict):
+                    coerced[key] = _build(sub, value, f"{name}.{key}")
+                else:
+                    coerced[key] = _tuplify(value)
+            changed[name] = dataclasses.replace(group, **coerced)
         return dataclasses.replace(self, **changed)
 
 
@@ -386,7 +393,11 @@ def _build(cls: type, data: Any, path: str) -> Any:
 
 
 def _tuplify(value: Any) -> Any:
-    if isinstance(value, list):
+    """JSON-style values as the record stores them: lists (and numpy arrays) become tuples,
+    numpy scalars Python numbers."""
+    if hasattr(value, "tolist") and not isinstance(value, bool):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
         return tuple(_tuplify(v) for v in value)
     return value
 

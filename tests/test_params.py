@@ -378,3 +378,17 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     assert pr.impact_time == 3.0 and pr.crash_margin == 0.05
     assert (pr.max_pedal_force, pr.max_heel_distance, pr.max_hat_com_height) == (1200.0, 0.30,
                                                                                  0.60)
+
+
+def test_replace_accepts_json_lists_arrays_and_nested_groups():
+    import numpy as np
+
+    p = ModelParams()
+    q = p.replace(contacts={"back_points": [[-0.18, 0.08], [-0.19, 0.40]]})
+    assert q.contacts.back_points == ((-0.18, 0.08), (-0.19, 0.40))
+    r = p.replace(contacts={"back_points": np.array([[-0.18, 0.08], [-0.19, 0.40]])})
+    assert r == q and r.hash == q.hash
+    s = p.replace(body={"hat": {"mass": 50.0, "length": 0.49, "com": [0.0, 0.3],
+                                "inertia": 3.0}})
+    assert s.body.hat.com == (0.0, 0.3) and s.body.hat.mass == 50.0
+    assert ModelParams.from_json(q.to_json()) == q
