@@ -4,6 +4,7 @@ hooks (neural delay, impact, instability) and the equality with simulate_trial."
 from __future__ import annotations
 
 import dataclasses
+import math
 import pickle
 import warnings
 
@@ -16,6 +17,19 @@ import brake_env.envs  # noqa: F401  (registers the environments)
 from brake_env.envs.crash import BrakeCrashEnv
 from brake_env.envs.posture import BrakePostureEnv
 from brake_env.params import ModelParams
+from brake_env.simulator.derivative import (
+    D_F_AJ,
+    D_F_AT,
+    D_F_CF,
+    D_F_RF,
+    D_JOINT_X,
+    D_JOINT_Y,
+    D_MUSCLE,
+    D_REAR_X,
+    D_REAR_Y,
+    D_SHANK_UX,
+    D_SHANK_UY,
+)
 from brake_env.simulator.integrator import PEAK_NAMES
 
 BRAKE = np.array([0.1, 0.1, 0.1, 0.3, 0.2, 0.2])
@@ -127,18 +141,32 @@ def test_posture_not_braking_is_worse_than_braking():
 
 
 def test_posture_penalises_heel_distance_and_overbraking():
+    """The posture and braking penalties written out (SPEC section 7 limits, BrakePosture-v0
+    docstring): -5 (1 + e) per violated criterion, e = (HD - 0.30 m) / 0.05 m or
+    (BF - 1200 N) / BW; braking -10 max(0, 400 N - BF) / BW."""
+    bw = 76.6 * 9.81
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)
     _, _, _, _, info = env.step(to_action(np.array([0, 0, 0, 1, 0, 0])))   # heel off (HD 0.33)
-    assert "heel_distance" in info["pre_impact_rejection_reasons"]
-    assert info["reward_posture"] < -5.0
+    hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
+    assert info["pre_impact_rejection_reasons"] == ("heel_distance",)
+    assert hd > 0.30 and bf <= 1200.0
+    assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (hd - 0.30) / 0.05), rel=1e-12)
+    assert info["reward_braking"] == pytest.approx(-10.0 * max(0.0, 400.0 - bf) / bw,
+                                                   rel=1e-12)
     env.reset(seed=0)
     _, _, _, _, info = env.step(to_action(np.ones(6)))                      # BF 1887 N
-    assert "pedal_force" in info["pre_impact_rejection_reasons"]
-    assert info["reward_posture"] < -5.0
+    hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
+    assert info["pre_impact_rejection_reasons"] == ("pedal_force",)
+    assert bf > 1200.0 and 0.0 <= hd <= 0.30
+    assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (bf - 1200.0) / bw), rel=1e-12)
+    assert info["reward_braking"] == 0.0
     env.reset(seed=0)
     _, _, _, _, info = env.step(to_action(BRAKE))
     assert info["reward_posture"] == 0.0 and info["pre_impact_accepted"]
+    bf = info["pre_impact_pedal_force"]
+    assert info["reward_braking"] == pytest.approx(-10.0 * max(0.0, 400.0 - bf) / bw,
+                                                   rel=1e-12, abs=1e-15)
 
 
 def test_posture_context_constant_randomized_and_pinned():
@@ -170,24 +198,86 @@ def test_posture_pinned_pulse_matches_simulate_trial_with_that_pulse():
     assert info["peak_F_AJ"] == expected.peaks["F_AJ"]
 
 
-def test_summary_has_trial_fields_prediction_and_risks():
-    from brake_env.injury import ankle_injury_probability
-    from brake_env.risk import paper_risk_map
+# Table 4 of the publication (SPEC section 8), values only, copied literally: the independent
+# reference for the summaries' regression prediction (brake_env.risk holds its own copy).
+TABLE_4 = {
+    "F_RF": {"a0": 1.741e3, "b1": 3.184e0, "b2": -1.962e4, "b3": 7.539e0, "c12": 5.903e0,
+             "c13": 4.668e-2, "c23": 2.327e1, "c11": -1.022e-3, "c22": 3.867e4,
+             "c33": 2.328e-1},
+    "F_CF": {"a0": -1.257e4, "b1": 1.286e1, "b2": -3.617e4, "b3": -3.120e2, "c12": 1.509e1,
+             "c13": 1.750e-1, "c23": -5.547e2, "c11": 9.970e-4, "c22": -8.603e4,
+             "c33": -1.494e0},
+    "F_AJ": {"a0": -1.195e4, "b1": 1.564e1, "b2": -1.526e3, "b3": -2.421e2, "c12": -8.310e0,
+             "c13": 1.226e-1, "c23": -5.119e2, "c11": -1.337e-3, "c22": -1.423e5,
+             "c33": -1.186e0},
+}
+SUMMARY_KEYS = ("u_glutei", "pedal_force", "heel_distance", "knee_angle", "accepted", "F_RF",
+                "F_CF", "F_AJ", "t_F_AJ", "peak_dorsiflexion", "crashed", "unstable", "status",
+                "predicted_F_RF", "predicted_F_CF", "predicted_F_AJ",
+                "predicted_F_RF_negative", "predicted_F_CF_negative", "predicted_F_AJ_negative",
+                "predicted_outside_domain", "calcaneal_fracture_risk",
+                "ankle_injury_probability", "dorsiflexion_injury",
+                "predicted_calcaneal_fracture_risk", "predicted_ankle_injury_probability",
+                "episode_return")
 
+
+def table4_by_hand(name: str, bf: float, hd: float, ka: float) -> float:
+    """Eq. 2 of the publication with the Table 4 coefficients (N, m, deg)."""
+    c = TABLE_4[name]
+    return (c["a0"] + c["b1"] * bf + c["b2"] * hd + c["b3"] * ka + c["c12"] * bf * hd
+            + c["c13"] * bf * ka + c["c23"] * hd * ka + c["c11"] * bf**2 + c["c22"] * hd**2
+            + c["c33"] * ka**2)
+
+
+def kuppa_by_hand(force_n: float) -> float:
+    """Kuppa et al. (2001): P(AIS 2+) = 1 / (1 + exp(4.572 - 0.670 F)), F in kN."""
+    return 1.0 / (1.0 + math.exp(4.572 - 0.670 * force_n / 1000.0))
+
+
+def check_summary_against_the_publication(s: dict, knee_angle_rad: float) -> None:
+    """The summary's prediction and risks against Table 4, the domain of validity, the Kuppa
+    logistic and the injury thresholds of SPEC section 8, all written out here."""
+    for key in SUMMARY_KEYS:
+        assert key in s, key
+    bf, hd, ka = s["pedal_force"], s["heel_distance"], s["knee_angle"]
+    assert ka == math.degrees(knee_angle_rad)        # KA in deg, clinical = model convention
+    for name in ("F_RF", "F_CF", "F_AJ"):
+        raw = table4_by_hand(name, bf, hd, ka)
+        assert s[f"predicted_{name}_negative"] is (raw < 0.0), name
+        assert s[f"predicted_{name}"] == pytest.approx(max(raw, 0.0), rel=1e-12, abs=1e-9), name
+    inside = 100.0 <= bf <= 1200.0 and -110.0 <= ka <= -40.0 and 0.0 <= hd <= 0.25
+    assert s["predicted_outside_domain"] is (not inside)
+    assert s["ankle_injury_probability"] == pytest.approx(kuppa_by_hand(s["F_AJ"]), rel=1e-12)
+    assert s["predicted_ankle_injury_probability"] == pytest.approx(
+        kuppa_by_hand(max(table4_by_hand("F_AJ", bf, hd, ka), 0.0)), rel=1e-12)
+    assert s["calcaneal_fracture_risk"] is (s["F_RF"] >= 4000.0)
+    assert s["predicted_calcaneal_fracture_risk"] is (
+        max(table4_by_hand("F_RF", bf, hd, ka), 0.0) >= 4000.0)
+    assert s["dorsiflexion_injury"] is (s["peak_dorsiflexion"] > 45.0)
+
+
+@pytest.mark.parametrize("u", [
+    BRAKE,                                    # inside the domain, F_CF predicted negative
+    np.zeros(6),                              # BF ~3 N: outside the domain
+    np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),  # heel off, dorsiflexion beyond 45 deg
+    np.ones(6),                               # overbraking: large predictions
+], ids=["brake", "relaxed", "vasti", "full"])
+def test_posture_summary_prediction_and_risks_match_table4_and_kuppa_by_hand(u):
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)
-    _, _, _, _, info = env.step(to_action(BRAKE))
+    _, _, _, _, info = env.step(to_action(u))
     s = info["summary"]
-    for key in ("u_glutei", "pedal_force", "heel_distance", "knee_angle", "accepted", "F_RF",
-                "F_CF", "F_AJ", "t_F_AJ", "peak_dorsiflexion", "crashed", "unstable", "status",
-                "predicted_F_RF", "predicted_F_CF", "predicted_F_AJ", "predicted_outside_domain",
-                "calcaneal_fracture_risk", "ankle_injury_probability", "dorsiflexion_injury",
-                "predicted_ankle_injury_probability", "episode_return"):
-        assert key in s, key
-    pred = paper_risk_map().predict(s["pedal_force"], s["heel_distance"], s["knee_angle"])
-    assert s["predicted_F_AJ"] == float(pred.F_AJ)
-    assert s["ankle_injury_probability"] == ankle_injury_probability(s["F_AJ"])
-    assert s["calcaneal_fracture_risk"] == (s["F_RF"] >= 4000.0)
+    assert s["crashed"] and not s["unstable"]
+    check_summary_against_the_publication(s, env.core.trials.impact_state[0, 4])
+
+
+def test_crash_summary_prediction_and_risks_match_table4_and_kuppa_by_hand():
+    env = gym.make("BrakeCrash-v0").unwrapped
+    _, _, info = run_crash(env, lambda k, o: to_action(BRAKE), seed=0,
+                           options={"time_to_impact": 0.8})
+    s = info["summary"]
+    assert s["crashed"] and not s["unstable"]
+    check_summary_against_the_publication(s, env.core.rows.impact_state[0, 4])
 
 
 def test_posture_step_before_reset_raises():
@@ -266,8 +356,12 @@ def test_crash_pinned_impact_time_and_window_length():
         n += 1
         if info["impacted"] and impact_step is None:
             impact_step = n
-            assert info["reward_braking"] <= 0.0
-            assert "pre_impact_pedal_force" in info
+            bf = info["pre_impact_pedal_force"]
+            assert info["reward_braking"] == pytest.approx(
+                -10.0 * max(0.0, 400.0 - bf) / (76.6 * 9.81), rel=1e-12, abs=1e-15)
+            assert info["reward_posture"] == 0.0 and info["pre_impact_accepted"]
+        elif impact_step is not None:
+            assert info["reward_braking"] == 0.0 and info["reward_posture"] == 0.0
         if term:
             break
     assert impact_step == 51       # impact at 0.505 s falls inside the 51st 10 ms step
@@ -302,6 +396,9 @@ def test_crash_neural_delay_holds_the_stimulation_back():
 
 
 def test_crash_tracking_reward_prefers_the_target_force():
+    """Per step before impact, tracking = -5 dt |BF - 400 N| / BW with BF the pedal force at
+    the end of the step (written out); summed, braking near the target beats not braking."""
+    bw = 76.6 * 9.81
     env = gym.make("BrakeCrash-v0").unwrapped
 
     def tracking(u: np.ndarray) -> float:
@@ -309,6 +406,9 @@ def test_crash_tracking_reward_prefers_the_target_force():
         total = 0.0
         for _ in range(100):
             _, _, _, _, info = env.step(to_action(u))
+            assert not info["impacted"]
+            assert info["reward_tracking"] == pytest.approx(
+                -5.0 * 0.01 * abs(info["pedal_force"] - 400.0) / bw, rel=1e-12, abs=1e-15)
             total += info["reward_tracking"]
         return total
 
@@ -362,14 +462,85 @@ def test_posture_unstable_integration_is_flagged():
     assert np.all(np.isfinite(obs))
 
 
-def test_crash_info_has_reward_terms_and_peaks():
-    env = gym.make("BrakeCrash-v0").unwrapped
-    _, _, info = run_crash(env, lambda k, o: to_action(BRAKE), seed=2)
-    for term in ("tracking", "crash", "effort", "braking", "posture", "unstable"):
-        assert f"reward_{term}" in info
+def crash_outputs_by_hand(state: np.ndarray, diag: np.ndarray) -> np.ndarray:
+    """(n, 5) F_RF, F_AT, F_CF, F_AJ (N) and ankle dorsiflexion (deg) of n states, from their
+    components as SPEC section 7 defines them: the rearfoot force vector, the SEE forces of
+    gastrocnemius and soleus, the shank axis (ankle to knee) from the joint angles, the force
+    the shank exerts on the foot."""
+    rear = diag[:, [D_REAR_X, D_REAR_Y]]
+    f_at = diag[:, D_MUSCLE + 4] + diag[:, D_MUSCLE + 5]
+    phi_shank = state[:, 2] + state[:, 3] + state[:, 4]      # HAT + hip + knee, absolute
+    axis = np.column_stack([-np.sin(phi_shank), np.cos(phi_shank)])
+    np.testing.assert_allclose(diag[:, [D_SHANK_UX, D_SHANK_UY]], axis, rtol=0, atol=1e-12)
+    joint = diag[:, [D_JOINT_X, D_JOINT_Y]]
+    return np.column_stack([
+        np.hypot(rear[:, 0], rear[:, 1]), f_at,
+        np.hypot(*(rear + f_at[:, None] * axis).T), np.hypot(*(joint - f_at[:, None] * axis).T),
+        state[:, 5] * 180.0 / np.pi])
+
+
+def test_crash_running_peaks_bound_the_recorded_crash_states():
+    """The running peaks of BrakeCrash-v0 against the crash states the kernel records.
+
+    With ``render_mode="rgb_array_list"`` every step records the integrator's accepted states
+    at least dt / substeps apart (``core.rows.record_*``).  That recording and the peak tracker
+    are separate consumers of the same accepted states, so:
+
+    - the crash outputs of every recorded state, recomputed here from their components (rearfoot
+      force, SEE forces, shank axis from the joint angles, joint force), equal the diagnostics:
+      the diagnostics are SPEC section 7's formulas;
+    - the running peak (``info["peak_*"]``, then the summary) is never below any recorded crash
+      state: it is a maximum over the whole crash, kept across steps, not the last value;
+    - it is within 2 % of the largest recorded value: it tracks these quantities (not others,
+      not the pre-impact phase, which peaks elsewhere), only more finely than the recording;
+    - each step's crash reward is exactly -(increase of the F_CF and F_AJ peaks) / BW.
+
+    It cannot prove the peak between two recorded states is right (the recording is coarser
+    than the integrator's steps); test_simulator checks convergence of the peaks.
+    """
+    bw = 76.6 * 9.81
+    env = gym.make("BrakeCrash-v0", render_mode="rgb_array_list",
+                   render_crash_substeps=25).unwrapped
+    env.reset(seed=2, options={"time_to_impact": 0.3})
+    recorded_max = np.full(5, -np.inf)
+    previous = np.full(5, -np.inf)
+    crash_states = 0
+    while True:
+        _, _, term, _, info = env.step(to_action(BRAKE))
+        rows = env.core.rows
+        peaks = np.array([info[f"peak_{name}"] for name in PEAK_NAMES])
+        if not info["impacted"]:
+            assert np.all(peaks == 0.0) and info["reward_crash"] == 0.0
+            continue
+        assert np.array_equal(peaks, rows.peaks[0])
+        assert np.all(peaks >= previous)
+        d_cf, d_aj = peaks[2] - max(previous[2], 0.0), peaks[3] - max(previous[3], 0.0)
+        assert info["reward_crash"] == pytest.approx(-(d_cf + d_aj) / bw, rel=1e-12, abs=1e-15)
+        previous = peaks
+        n = int(rows.record_count[0])
+        times = rows.record_time[0, :n]
+        crash = times > rows.t_impact[0]       # the state at impact is also recorded pre-lock
+        if crash.any():
+            state = rows.record_state[0, :n][crash]
+            diag = rows.record_diagnostics[0, :n][crash]
+            by_hand = crash_outputs_by_hand(state, diag)
+            np.testing.assert_allclose(by_hand[:, :4], diag[:, [D_F_RF, D_F_AT, D_F_CF, D_F_AJ]],
+                                       rtol=1e-12, atol=1e-9)
+            assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
+            recorded_max = np.maximum(recorded_max, by_hand.max(0))
+            crash_states += len(by_hand)
+        if term:
+            break
+    assert crash_states > 200                  # 0.15 s of crash, a state every ~0.5 ms
+    s = info["summary"]
+    final = np.array([s[name] for name in PEAK_NAMES])
+    assert np.array_equal(final, previous)
+    assert np.all(final >= recorded_max - 1e-9)
+    np.testing.assert_allclose(final[:4], recorded_max[:4], rtol=0.02)
+    assert final[4] == pytest.approx(recorded_max[4], abs=0.2)          # deg
+    assert final[2] > 1000.0 and final[3] > 1000.0
     for name in PEAK_NAMES:
-        assert info[f"peak_{name}"] == info["summary"][name]
-    assert info["summary"]["F_CF"] > 1000.0
+        assert 0.0 <= s[f"t_{name}"] <= 0.15 + 1e-9
 
 
 def test_constructor_arguments_are_validated():
