@@ -337,16 +337,79 @@ def test_isometric_ce_length_positive_with_slack_tendon(tables, activation):
     assert 0.0 < length_ce <= 0.2
 
 
+def ankle_reference(params: ModelParams) -> float:
+    """The ankle reference of the length table (rad), SPEC section 2's switch: pi/2 measures
+    the ankle angle from a foot in line with the shank; a calibrated angle after SPEC
+    section 10 (``ankle_reference_deg``), else the boolean ``ankle_length_offset``."""
+    m = params.muscles
+    if hasattr(m, "ankle_reference_deg"):
+        return math.radians(m.ankle_reference_deg)
+    return 0.5 * math.pi if m.ankle_length_offset else 0.0
+
+
+def achilles_force_by_hand(state: np.ndarray, params: ModelParams) -> np.ndarray:
+    """F_AT = F_SEE(gastrocnemius) + F_SEE(soleus) of states (n, 30), SPEC section 2 written
+    out with Table 1: L_MT = L_muscle - d_knee phi_knee - d_ankle (phi_ankle + reference),
+    L_SEE = L_MT - L_CE (state[18:24]), F_SEE = Fmax / (0.04 L_slack)^2 (L_SEE - L_slack)^2 when
+    taut, else 0."""
+    state = np.atleast_2d(state)
+    knee, ankle = state[:, 4], state[:, 5]
+    total = np.zeros(len(state))
+    for name in ("gastrocnemius", "soleus"):
+        fmax, l_muscle, slack, _, _, d_hip, d_knee, d_ankle = TABLE_1[name]
+        assert d_hip == 0.0
+        length_mt = l_muscle - d_knee * knee - d_ankle * (ankle + ankle_reference(params))
+        stretch = length_mt - state[:, 18 + MUSCLE_NAMES.index(name)] - slack
+        total += np.where(stretch > 0.0, fmax / (0.04 * slack) ** 2 * stretch**2, 0.0)
+    return total
+
+
+def test_achilles_tendon_force_of_a_trial_equals_the_see_law_by_hand():
+    """The Achilles tendon force a trial reports (diagnostics F_AT, its crash peak) against the
+    SEE law evaluated by hand from the recorded state (joint angles and CE lengths)."""
+    from brake_env import simulate_trial
+    from brake_env.simulator.derivative import D_F_AT, D_MUSCLE
+
+    params = ModelParams()
+    result = simulate_trial(np.array([0.1, 0.1, 0.1, 0.3, 0.6, 0.6]), record=True)
+    assert not result.unstable
+    rec = result.record
+    i = rec.impact_index
+    by_hand = achilles_force_by_hand(rec.state, params)
+    assert rec.time[i] == pytest.approx(3.0, abs=1e-12)
+    # At impact (the state the crash starts from) and at the largest recorded crash force.
+    k = i + int(np.argmax(by_hand[i:]))
+    assert by_hand[k] > 1000.0                    # a taut tendon: not comparing zeros
+    for j in (i, k):
+        assert rec.diagnostics[j, D_F_AT] == pytest.approx(by_hand[j], rel=1e-9, abs=1e-9)
+        assert rec["F_AT"][j] == pytest.approx(
+            rec["force_gastrocnemius"][j] + rec["force_soleus"][j], rel=1e-12, abs=1e-12)
+    # Every recorded state, braking and crash, slack phases (F = 0) included.
+    assert np.count_nonzero(by_hand > 100.0) > 100
+    np.testing.assert_allclose(rec.diagnostics[:, D_F_AT], by_hand, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(rec.diagnostics[:, D_MUSCLE + GASTROC]
+                               + rec.diagnostics[:, D_MUSCLE + SOLEUS], by_hand, rtol=1e-9,
+                               atol=1e-6)
+    # The crash peak: at least every recorded crash state, within 1 % of their maximum.
+    crash = by_hand[i + 1:]
+    assert result.peaks["F_AT"] >= crash.max() * (1 - 1e-12)
+    assert result.peaks["F_AT"] == pytest.approx(crash.max(), rel=0.01)
+
+
 def test_achilles_force_at_full_activation_is_a_few_kn(tables, seated_q):
     # SPEC section 2: with the pi/2 ankle reference, the Achilles tendon carries a few kN at full
-    # activation in a braking posture.
+    # activation in a braking posture.  The kernel's force is checked against the SEE law by hand
+    # at the isometric CE lengths (their zero velocity is checked above).
     table, const = tables
     q = seated_q
+    state = np.zeros(30)
+    state[:9] = q
     total = 0.0
     for i in (GASTROC, SOLEUS):
         length_mt = musculotendon_length(i, q[3], q[4], q[5], table, const)
-        length_ce = isometric_ce_length(i, length_mt, 1.0, table, const)
-        total += muscle_state(i, length_mt, length_ce, 1.0, table, const)[0]
+        state[18 + i] = isometric_ce_length(i, length_mt, 1.0, table, const)
+        total += muscle_state(i, length_mt, state[18 + i], 1.0, table, const)[0]
+    assert total == pytest.approx(achilles_force_by_hand(state, ModelParams())[0], rel=1e-12)
     print(f"Achilles tendon force at full activation, seated posture: {total:.0f} N")
     assert 1000.0 < total < 6000.0
 
