@@ -137,12 +137,14 @@ def test_same_step_autoreset_reports_final_obs_and_info():
 def test_disabled_autoreset_needs_reset_mask():
     venv = BrakePostureVectorEnv(num_envs=2, autoreset_mode="Disabled")
     venv.reset(seed=0)
-    _, _, term, _, _ = venv.step(np.zeros((2, 6), np.float32))
+    _, first, term, _, _ = venv.step(np.zeros((2, 6), np.float32))
     assert term.all()
     with pytest.raises(RuntimeError, match="reset"):
         venv.step(np.zeros((2, 6), np.float32))
     venv.reset(options={"reset_mask": np.array([True, True])})
-    venv.step(np.zeros((2, 6), np.float32))
+    # The constant context makes the episode after the masked reset repeat the first one.
+    _, again, term, _, _ = venv.step(np.zeros((2, 6), np.float32))
+    assert term.all() and np.array_equal(again, first) and np.all(first < 0.0)
 
 
 def test_vector_bad_actions_raise_value_error():
