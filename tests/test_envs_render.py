@@ -69,20 +69,13 @@ def test_human_mode_works_headless_without_warnings():
 ALIGNED_IMPACT = 0.05
 BRAKING_STEPS = 5
 CRASH_STEPS = 15
-DEFAULT_SUBSTEPS_DROP_FRAMES = pytest.mark.xfail(
-    strict=True,
-    reason="source bug: with the default render_crash_substeps=10 (record interval 1 ms, crash "
-           "step 0.2 ms) the recording's `t - last >= min_dt` test misses the 5th step by "
-           "round-off and records every 6th, so a crash step gives 9 frames, not 10")
-
-
 def expected_frames(substeps: int) -> list[int]:
     """Frames per call (reset, then each step) by the documented rule: one per pre-impact step,
     ``render_crash_substeps`` per crash step."""
     return [1] + [1] * BRAKING_STEPS + [substeps] * CRASH_STEPS
 
 
-@pytest.mark.parametrize("substeps", [1, 4, pytest.param(10, marks=DEFAULT_SUBSTEPS_DROP_FRAMES)])
+@pytest.mark.parametrize("substeps", [1, 4, 10])
 def test_rgb_array_list_gives_slow_motion_in_the_crash(substeps):
     env = gym.make("BrakeCrash-v0", render_mode="rgb_array_list",
                    render_crash_substeps=substeps).unwrapped
@@ -104,8 +97,6 @@ def test_rgb_array_list_gives_slow_motion_in_the_crash(substeps):
     np.testing.assert_allclose(np.diff(crash), 0.01 / substeps, rtol=0.2)
 
 
-@pytest.mark.xfail(strict=True, reason="source bug: the impact state is recorded twice, as the "
-                   "last pre-impact and as the first crash state, and both frames are shown")
 def test_rgb_array_list_impact_inside_a_step_shows_each_state_once():
     """Impact at 0.505 s, inside the 51st step: that step shows the impact state and the crash
     sub-states after it, each once, in time order."""

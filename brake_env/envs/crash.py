@@ -304,6 +304,9 @@ class CrashCore:
             t_start = t0 + (r.step[i] - 1) * self.dt
             for k in range(n):
                 t = r.record_time[i, k]
+                # The impact state ends the pre-impact part and starts the crash part: once.
+                if out and t <= out[-1].time + t0 + 1e-12:
+                    continue
                 if t > t_start + 1e-12 and (t >= t_imp or k == n - 1):
                     out.append(Snapshot(t - t0, r.record_state[i, k, :N_COORDS].copy(),
                                         r.record_diagnostics[i, k].copy(), bool(t >= t_imp),

@@ -74,7 +74,8 @@ PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion")
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ)
 
 CORNER_TOLERANCE = 1e-9
-"""Relative overshoot of a step past a schedule corner that still lands on the corner."""
+"""Relative overshoot of a step past a schedule corner that still lands on the corner (and
+relative shortfall of a recording interval that still counts as complete)."""
 
 
 class Schedule(NamedTuple):
@@ -115,8 +116,9 @@ class PeakTracker(NamedTuple):
 
 
 class Recording(NamedTuple):
-    """Buffers for accepted states at least ``min_dt`` apart (s): ``time`` (cap,), ``state``
-    (cap, 30), ``diagnostics`` (cap, N_DIAG); filled until full (capacity 0 = no recording)."""
+    """Buffers for the first accepted state at or after each point t0 + k ``min_dt`` (s) of a
+    call from t0, and the last one: ``time`` (cap,), ``state`` (cap, 30), ``diagnostics``
+    (cap, N_DIAG); filled until full (capacity 0 = no recording)."""
 
     time: np.ndarray
     state: np.ndarray
@@ -299,7 +301,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
     rejected = 0
     evals = 0
     n_rec = 0
-    last_rec = -np.inf
+    next_rec = t0
     capacity = recording.time.shape[0]
     while True:
         stimulation_at(t, schedule, u)
@@ -310,12 +312,16 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
             status = STATUS_NONFINITE
             break
         _observe(t, y, diag, tracker)
-        if n_rec < capacity and (t - last_rec >= recording.min_dt or t >= t_end):
+        # Record the first accepted state at or after each point of the grid t0 + k min_dt, so
+        # that a call of length T gives T / min_dt samples whatever the step sizes.
+        if n_rec < capacity and (t >= next_rec - recording.min_dt * CORNER_TOLERANCE
+                                 or t >= t_end):
             recording.time[n_rec] = t
             recording.state[n_rec] = y
             recording.diagnostics[n_rec] = diag
             n_rec += 1
-            last_rec = t
+            next_rec = t0 + (np.floor((t - t0) / recording.min_dt + CORNER_TOLERANCE) + 1.0) \
+                * recording.min_dt
         if t >= t_end:
             break
         if steps >= control.max_steps:
