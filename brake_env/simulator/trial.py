@@ -212,7 +212,9 @@ def _crash_mode(crash: str) -> int:
 
 
 def _run(setup: TrialSetup, stimulations: np.ndarray, crash: str, record: bool,
-         workers: int) -> tuple[TrialBatch, ThreadRunner]:
+         workers: int | None) -> TrialBatch:
+    """Run the trials of ``stimulations`` (N, 6) through the row kernel on ``workers``
+    threads."""
     mode = _crash_mode(crash)
     trials = setup.allocate(len(stimulations), record)
     trials.stimulation[:] = np.maximum(stimulations, setup.protocol.u_min)
@@ -222,7 +224,7 @@ def _run(setup: TrialSetup, stimulations: np.ndarray, crash: str, record: bool,
                    setup.seated, setup.model, setup.protocol, mode)
     finally:
         runner.close()
-    return trials, runner
+    return trials
 
 
 def pulse_key(pulse: CrashPulse) -> str:
@@ -249,7 +251,7 @@ def simulate_trial(stimulation: Any, params: ModelParams | None = None,
     _crash_mode(crash)
     u = validate_stimulation(stimulation)
     setup = trial_setup(params, pulse)
-    trials, _ = _run(setup, u[None, :], crash, record, 1)
+    trials = _run(setup, u[None, :], crash, record, 1)
     return trial_result(setup, trials, 0, u)
 
 
@@ -278,7 +280,7 @@ def simulate_trials(stimulations: Any, params: ModelParams | None = None,
     if workers is not None and (int(workers) != workers or workers < 1):
         raise ValueError(f"workers must be >= 1, got {workers}")
     setup = trial_setup(params, pulse)
-    trials, _ = _run(setup, u, crash, False, workers)
+    trials = _run(setup, u, crash, False, workers)
     rows = [trial_result(setup, trials, i, u[i]).to_row() for i in range(len(u))]
     return pd.DataFrame(rows, columns=result_columns())
 
