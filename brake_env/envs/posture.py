@@ -56,7 +56,7 @@ class PostureCore:
         self.scenario = sc = Scenario(params, pulse, cfg)
         self.raw_stimulation = cfg.raw_stimulation
         self.weights = reward_weights(cfg.weights, sc.body_weight)
-        self.runner = ThreadRunner(num_threads)
+        self.runner = ThreadRunner(num_threads, chunks_per_thread=None)
         self.observation_space = spaces.Box(np.zeros(3, np.float32),
                                             OBSERVATION_HIGH.astype(np.float32), dtype=np.float32)
         self.action_space = action_space(self.raw_stimulation)

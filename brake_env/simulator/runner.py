@@ -15,19 +15,25 @@ from typing import Any
 import numpy as np
 
 CHUNKS_PER_THREAD = 4
-"""Row subsets per thread of :class:`ThreadRunner` (dynamic load balancing)."""
+"""Default row subsets per thread of :class:`ThreadRunner` (dynamic load balancing)."""
 
 
 class ThreadRunner:
     """Runs a compiled, GIL-free row kernel over disjoint, interleaved row subsets on a small
     thread pool (the calling thread takes the first subset).  Results do not depend on the
-    thread count: rows are independent."""
+    thread count: rows are independent.
 
-    def __init__(self, num_threads: int | None = None):
+    ``chunks_per_thread`` trades dispatch overhead (about 25 us a call) against load balance:
+    a few subsets suit rows of a millisecond (environment steps); whole trials of 25 ms, whose
+    cost varies severalfold, balance best one row at a time (``None``)."""
+
+    def __init__(self, num_threads: int | None = None,
+                 chunks_per_thread: int | None = CHUNKS_PER_THREAD):
         n = num_threads if num_threads is not None else (os.cpu_count() or 1)
         if int(n) != n or n < 1:
             raise ValueError(f"num_threads must be a positive integer, got {num_threads!r}")
         self.num_threads = int(n)
+        self.chunks_per_thread = chunks_per_thread
         self._pool: ThreadPoolExecutor | None = None
 
     def run(self, fn: Callable[..., Any], rows: np.ndarray, *args: Any) -> None:
@@ -41,7 +47,9 @@ class ThreadRunner:
                                             thread_name_prefix="brake_env")
         # More chunks than threads, taken dynamically: rows differ in cost (a crash step costs
         # about ten pre-impact steps), so a static split would leave a core idle.
-        n_chunks = min(len(rows), CHUNKS_PER_THREAD * n)
+        n_chunks = len(rows)
+        if self.chunks_per_thread is not None:
+            n_chunks = min(n_chunks, self.chunks_per_thread * n)
         parts = iter([np.ascontiguousarray(rows[j::n_chunks]) for j in range(n_chunks)])
         lock = threading.Lock()
 
@@ -64,10 +72,11 @@ class ThreadRunner:
             self._pool = None
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"num_threads": self.num_threads}
+        return {"num_threads": self.num_threads, "chunks_per_thread": self.chunks_per_thread}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.num_threads = state["num_threads"]
+        self.chunks_per_thread = state.get("chunks_per_thread", CHUNKS_PER_THREAD)
         self._pool = None
 
 

@@ -218,7 +218,7 @@ def _run(setup: TrialSetup, stimulations: np.ndarray, crash: str, record: bool,
     mode = _crash_mode(crash)
     trials = setup.allocate(len(stimulations), record)
     trials.stimulation[:] = np.maximum(stimulations, setup.protocol.u_min)
-    runner = ThreadRunner(workers)
+    runner = ThreadRunner(workers, chunks_per_thread=None)
     try:
         runner.run(trial_rows, np.arange(len(stimulations), dtype=np.int64), trials,
                    setup.seated, setup.model, setup.protocol, mode)
