@@ -141,9 +141,11 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_length_offset: bool = True
-    """[default] Measure the ankle angle of the length table from a foot in line with the shank
-    (phi_ankle + pi/2).  With False the table is taken literally (ankle muscles stay slack)."""
+    ankle_reference_deg: float = 90.0
+    """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
+    ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
+    measures from a foot in line with the shank (SPEC section 2's switch); 0 takes the table
+    literally, which leaves both ankle muscles slack at every realistic posture."""
     see_strain_at_max_force: float = 0.04
     fv_a: float = 0.25
     """Hill's curvature constant A of the concentric force-velocity curve."""
@@ -213,6 +215,23 @@ class ContactParams:
     """[default] L5 and T4 points of the back in the HAT frame (m)."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
+    trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
+    """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
+    contact that keeps the torso from passing through the thighs (restraints.md section 6)."""
+    trunk_thigh_offset: float = 0.07
+    """Upper (anterior) surface of each thigh above the thigh axis (m), mirroring the seat-pan
+    elements' posterior offset."""
+    trunk_thigh_range: tuple[float, float] = (0.02, 0.43)
+    """Extent of that surface along the thigh from the hip (m)."""
+    trunk_thigh_stiffness: float = 15000.0
+    """Per trunk point and thigh (N/m): soft, because the abdomen is (restraints.md: 30 kN/m per
+    point over both thighs); 0 disables the contact (the publication has none)."""
+    trunk_thigh_damping: float = 500.0
+    """Per trunk point and thigh (N s/m): dissipative, so the torso does not bounce off."""
+    trunk_thigh_stop_depth: float = 0.10
+    """Penetration (m) beyond which the compressed abdomen stiffens."""
+    trunk_thigh_stop_stiffness: float = 150000.0
+    """Added stiffness (N/m, per point and thigh) beyond the stop depth."""
     friction: float = 1.0
     friction_velocity: float = 0.05
     """[default] Regularisation velocity v0 of the friction law (m/s)."""
@@ -234,31 +253,80 @@ class BeltParams:
     shoulder_point: tuple[float, float] = (0.11, 0.30)
     shoulder_strain_at_reference: float = 1.00
     reference_force: float = 11120.0
+    lap_stiffness: float = 0.0
+    """Lap belt stiffness (N/m); 0 (default) derives it from the elongation at the reference
+    force, k = F_ref / (strain L0), as the publication does."""
+    shoulder_stiffness: float = 0.0
+    """Shoulder belt stiffness (N/m); 0 (default): F_ref / (strain L0)."""
     slack: float = 0.0
     """[default] The retractors lock at impact: before it the belts carry no force, at impact
     their rest length becomes the anchor-to-point distance plus this slack (m; 0 = snug, no
     pretension)."""
+    damping_ratio: float = 0.3
+    """[default changed, SPEC section 10] Viscous webbing damping as a fraction of critical,
+    c = 2 zeta sqrt(k m_HAT), acting only while the belt is taut (the force stays >= 0), so a
+    stretched belt dissipates instead of throwing the torso back after the pulse
+    (restraints.md sections 1 and 6; 0 = the publication's lossless springs)."""
+
+
+_SEAT_PAN_RISE = (0.48, 0.12)
+_SEAT_BACK_RISE = (0.275, 0.589)
 
 
 @dataclass(frozen=True)
 class CabinParams:
-    """Vehicle-frame line segments of the cabin (SPEC section 5), (x, y) in m.
+    """Cabin geometry (SPEC section 5) as a packaging engineer describes it, in the vehicle frame
+    (x forward, y up, origin at the floorpan/toepan junction; m and deg).  The four contact
+    surfaces are derived from these numbers (:attr:`floorpan`, :attr:`toepan`, :attr:`seat_pan`,
+    :attr:`seat_back`); moving the seat is a change of :attr:`seat_bight` alone.
 
-    The ``*_start``/``*_end`` order fixes each surface's outward normal: it points to the left of
-    the direction start -> end, i.e. into the cabin.
+    Defaults reproduce SPEC section 5's segments: floorpan (-0.60, 0)-(0, 0), toepan to
+    (0.30, 0.30), seat pan from the bight (-0.88, 0.17) to (-0.40, 0.29), seat back from the
+    bight to (-1.155, 0.759).
     """
 
-    floorpan: tuple[tuple[float, float], tuple[float, float]] = ((-0.60, 0.0), (0.0, 0.0))
-    toepan: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.30, 0.30))
-    seat_pan: tuple[tuple[float, float], tuple[float, float]] = ((-0.88, 0.17), (-0.40, 0.29))
-    seat_back: tuple[tuple[float, float], tuple[float, float]] = ((-1.155, 0.759), (-0.88, 0.17))
+    seat_bight: tuple[float, float] = (-0.88, 0.17)
+    """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m)."""
+    seat_pan_angle_deg: float = math.degrees(math.atan2(_SEAT_PAN_RISE[1], _SEAT_PAN_RISE[0]))
+    """Seat pan angle above horizontal, nose up (deg)."""
+    seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
+    """Seat pan length from the bight to the front edge (m)."""
+    seat_back_angle_deg: float = math.degrees(math.atan2(_SEAT_BACK_RISE[0], _SEAT_BACK_RISE[1]))
+    """Seat back recline from vertical (deg)."""
+    seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
+    """Seat back length from the bight upward (m)."""
+    toepan_angle_deg: float = 45.0
+    """Toepan angle above horizontal (deg)."""
+    toepan_length: float = 0.30 * math.sqrt(2.0)
+    floorpan_length: float = 0.60
+    """Floorpan length rearward of the junction (m)."""
     junction_margin: float = 0.05
     """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
     shared end point, so a point just beneath the concave corner still meets a surface."""
 
     @property
-    def seat_bight(self) -> tuple[float, float]:
-        return self.seat_pan[0]
+    def floorpan(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return ((-self.floorpan_length, 0.0), (0.0, 0.0))
+
+    @property
+    def toepan(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        a = math.radians(self.toepan_angle_deg)
+        return ((0.0, 0.0), (self.toepan_length * math.cos(a), self.toepan_length * math.sin(a)))
+
+    @property
+    def seat_pan(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        a = math.radians(self.seat_pan_angle_deg)
+        bx, by = self.seat_bight
+        return ((bx, by), (bx + self.seat_pan_length * math.cos(a),
+                           by + self.seat_pan_length * math.sin(a)))
+
+    @property
+    def seat_back(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """From its top end down to the bight (the order sets the outward normal)."""
+        a = math.radians(self.seat_back_angle_deg)
+        bx, by = self.seat_bight
+        return ((bx - self.seat_back_length * math.sin(a),
+                 by + self.seat_back_length * math.cos(a)), (bx, by))
 
 
 @dataclass(frozen=True)
@@ -355,6 +423,25 @@ class ModelParams:
         canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
+    def with_restraints(self, name: str) -> ModelParams:
+        """A copy with the named restraint set of :data:`RESTRAINT_PRESETS` (``"default"``,
+        ``"hardin2004"``, ``"realistic1992"``): the belt and trunk-thigh parameters it names
+        are set to the preset's values (the defaults' values for the others)."""
+        if name not in RESTRAINT_PRESETS:
+            raise ValueError(f"unknown restraint preset {name!r}; choose one of "
+                             f"{sorted(RESTRAINT_PRESETS)}")
+        keys = {group: set(values) for group, values in
+                RESTRAINT_PRESETS["hardin2004"].items()}
+        for group, values in RESTRAINT_PRESETS["realistic1992"].items():
+            keys.setdefault(group, set()).update(values)
+        defaults = ModelParams()
+        groups: dict[str, dict[str, Any]] = {
+            group: {k: getattr(getattr(defaults, group), k) for k in names}
+            for group, names in keys.items()}
+        for group, values in RESTRAINT_PRESETS[name].items():
+            groups[group].update(values)
+        return self.replace(**groups)
+
     def replace(self, **groups: dict[str, Any]) -> ModelParams:
         """Return a copy with some fields of some groups replaced, e.g.
         ``p.replace(contacts={"friction": 0.8})``."""
@@ -375,6 +462,28 @@ class ModelParams:
                     coerced[key] = _tuplify(value)
             changed[name] = dataclasses.replace(group, **coerced)
         return dataclasses.replace(self, **changed)
+
+
+RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "default": {},
+    "hardin2004": {
+        "belts": {"damping_ratio": 0.0, "lap_stiffness": 0.0, "shoulder_stiffness": 0.0},
+        "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
+                     "trunk_thigh_stop_stiffness": 0.0},
+    },
+    "realistic1992": {
+        "belts": {"lap_stiffness": 100e3, "shoulder_stiffness": 50e3, "damping_ratio": 0.3},
+    },
+}
+"""Named restraint sets (parameter overrides applied by :meth:`ModelParams.with_restraints`):
+
+- ``default``: the publication's belt stiffness (15 % and 100 % elongation at 11,120 N) with
+  webbing damping while taut and the trunk-thigh contact (SPEC section 10).
+- ``hardin2004``: the publication's lossless springs, no trunk-thigh contact (SPEC section 4).
+- ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
+  50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with damping and the contact.
+  restraints.md's hysteretic unloading is represented by the damping alone (no unloading state).
+"""
 
 
 def _build(cls: type, data: Any, path: str) -> Any:
@@ -504,11 +613,34 @@ def _validate(p: ModelParams) -> None:
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
+    for attr in ("trunk_thigh_offset", "trunk_thigh_stiffness", "trunk_thigh_damping",
+                 "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
+        non_negative(f"contacts.{attr}", getattr(c, attr))
+    if len(c.trunk_thigh_range) != 2 or not 0.0 <= c.trunk_thigh_range[0] < \
+            c.trunk_thigh_range[1]:
+        raise ValueError("contacts.trunk_thigh_range must be (start, end) with 0 <= start < end, "
+                         f"got {c.trunk_thigh_range!r}")
+    for name in ("back_points", "trunk_points"):
+        for k, point in enumerate(getattr(c, name)):
+            if len(point) != 2:
+                raise ValueError(f"contacts.{name}[{k}] must be (x, y), got {point!r}")
     be = p.belts
     for attr in ("lap_strain_at_reference", "shoulder_strain_at_reference", "reference_force"):
         positive(f"belts.{attr}", getattr(be, attr))
-    non_negative("belts.slack", be.slack)
-    non_negative("cabin.junction_margin", p.cabin.junction_margin)
+    for attr in ("slack", "damping_ratio", "lap_stiffness", "shoulder_stiffness"):
+        non_negative(f"belts.{attr}", getattr(be, attr))
+    cab = p.cabin
+    non_negative("cabin.junction_margin", cab.junction_margin)
+    for attr in ("seat_pan_length", "seat_back_length", "toepan_length", "floorpan_length"):
+        positive(f"cabin.{attr}", getattr(cab, attr))
+    for attr, low, high in (("seat_pan_angle_deg", -30.0, 45.0),
+                            ("seat_back_angle_deg", -10.0, 60.0),
+                            ("toepan_angle_deg", 10.0, 80.0)):
+        value = getattr(cab, attr)
+        if not low <= value <= high:
+            raise ValueError(f"cabin.{attr} must lie in [{low}, {high}] deg, got {value!r}")
+    if len(cab.seat_bight) != 2:
+        raise ValueError(f"cabin.seat_bight must be (x, y), got {cab.seat_bight!r}")
     pr = p.protocol
     for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin",
                  "max_pedal_force", "max_heel_distance", "max_hat_com_height"):

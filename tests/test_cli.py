@@ -150,7 +150,7 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
     unknown = tmp_path / "unknown.json"
     unknown.write_text(json.dumps({"muscels": {}}))
     flat_cabin = tmp_path / "flat_cabin.json"
-    flat_cabin.write_text(json.dumps({"cabin": {"floorpan": [[0, 0], [0, 0]]}}))
+    flat_cabin.write_text(json.dumps({"cabin": {"floorpan_length": 0.0}}))
     bad_pulse = tmp_path / "pulse.csv"
     bad_pulse.write_text("time,accel\n0.0,1.0\n0.01,abc\n")
     short_pulse = tmp_path / "short.csv"
@@ -171,7 +171,7 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
         ([*sim, *U, "--params", str(bad_json)], "not valid JSON"),
         ([*sim, *U, "--params", str(bad_value)], "muscles.damping"),
         ([*sim, *U, "--params", str(unknown)], "muscels"),
-        ([*sim, *U, "--params", str(flat_cabin)], "cabin.floorpan"),
+        ([*sim, *U, "--params", str(flat_cabin)], "cabin.floorpan_length"),
         ([*sim, *U, "--params", str(tmp_path / "missing.json")], "missing.json"),
         ([*sim, *U, "--plot", str(tmp_path / "no_dir" / "x.png")], "does not exist"),
         ([*sim, *U, "--plot", str(tmp_path / "x.nope")], "unsupported file type"),

@@ -171,18 +171,18 @@ def test_floor_contact_normal_and_friction():
     surfaces = floor_surface()
     elements = element_row(LAW_FOOT, FOOT)
     # p = 5 mm, compressing at 0.2 m/s, slipping forward at 0.1 m/s
-    fx, fy, fn, c_n, c_t = surface_contact(0.3, -0.005, 0.1, -0.2, elements, 0, surfaces, 0,
+    fx, fy, fn, c_n, c_t, _ = surface_contact(0.3, -0.005, 0.1, -0.2, elements, 0, surfaces, 0,
                                            1.0, V0, V_SMOOTH)
     fn_hand = 8839 * 0.005**1.066 + 376.8 * 0.005**0.4456 * 0.2**0.3896
     assert fn == pytest.approx(fn_hand, rel=1e-13)
     assert fy == pytest.approx(fn_hand, rel=1e-13)
     assert fx == pytest.approx(-1.0 * fn_hand * 0.1 / math.sqrt(0.1**2 + 0.05**2), rel=1e-13)
     # slipping backward, mu = 0.6: friction forward
-    fx, fy, fn, _, _ = surface_contact(0.3, -0.005, -0.1, -0.2, elements, 0, surfaces, 0, 0.6,
+    fx, fy, fn, _, _, _ = surface_contact(0.3, -0.005, -0.1, -0.2, elements, 0, surfaces, 0, 0.6,
                                        V0, V_SMOOTH)
     assert fx == pytest.approx(0.6 * fn_hand * 0.1 / math.sqrt(0.1**2 + 0.05**2), rel=1e-13)
     # friction magnitude never exceeds mu F_n, reaching it at large slip
-    fx, fy, fn, _, _ = surface_contact(0.3, -0.005, 100.0, -0.2, elements, 0, surfaces, 0, 1.0,
+    fx, fy, fn, _, _, _ = surface_contact(0.3, -0.005, 100.0, -0.2, elements, 0, surfaces, 0, 1.0,
                                        V0, V_SMOOTH)
     assert abs(fx) < fn and abs(fx) == pytest.approx(fn, rel=2e-7)
 
@@ -191,7 +191,7 @@ def test_floor_contact_damping_coefficients_match_finite_differences():
     surfaces = floor_surface()
     elements = element_row(LAW_FOOT, FOOT)
     px, py, vx, vy = 0.3, -0.004, 0.03, -0.1
-    _, _, _, c_n, c_t = surface_contact(px, py, vx, vy, elements, 0, surfaces, 0, 1.0, V0,
+    _, _, _, c_n, c_t, _ = surface_contact(px, py, vx, vy, elements, 0, surfaces, 0, 1.0, V0,
                                         V_SMOOTH)
     h = 1e-7
     fy_p = surface_contact(px, py, vx, vy + h, elements, 0, surfaces, 0, 1.0, V0, V_SMOOTH)[1]
@@ -213,7 +213,7 @@ def test_no_force_outside_extent_or_without_penetration(px, py):
     for law, params in ((LAW_FOOT, FOOT), (LAW_LINEAR, (657.12, 57.92))):
         elements = element_row(law, params)
         out = surface_contact(px, py, 0.1, -0.5, elements, 0, surfaces, 0, 1.0, V0, V_SMOOTH)
-        assert out == (0.0, 0.0, 0.0, 0.0, 0.0)
+        assert out == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_contact_inside_extent_edges():
@@ -233,7 +233,7 @@ def test_sloped_toepan_contact():
     elements = element_row(LAW_LINEAR, (k, c))
     point = 0.2 * t - 0.004 * n      # 0.2 m up the toepan, 4 mm deep
     vel = -0.1 * n + 0.05 * t        # compressing at 0.1 m/s, slipping up at 0.05 m/s
-    fx, fy, fn, _, _ = surface_contact(point[0], point[1], vel[0], vel[1], elements, 0, surfaces,
+    fx, fy, fn, _, _, _ = surface_contact(point[0], point[1], vel[0], vel[1], elements, 0, surfaces,
                                        TOEPAN, 1.0, V0, V_SMOOTH)
     fn_hand = 657.12 * 0.004 + 57.92 * 0.1
     ft_hand = -1.0 * fn_hand * 0.05 / math.sqrt(0.05**2 + 0.05**2)
@@ -292,18 +292,28 @@ def test_heel_distance_to_the_toepan():
 
 
 def test_belt_force_tension_only():
-    # anchor at the origin, body point at (3, 4): length 5
-    fx, fy, tension = belt_force(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
+    # anchor at the origin, body point at (3, 4) at rest: length 5
+    def belt(px, py, ax, ay, rest, k, vx=0.0, vy=0.0, c=0.0):
+        return belt_force(px, py, vx, vy, ax, ay, rest, k, c)
+
+    fx, fy, tension = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
     assert tension == pytest.approx(100.0 * (5 - 4), rel=1e-14)
     assert (fx, fy) == pytest.approx((-60.0, -80.0), rel=1e-14)  # pulls toward the anchor
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 5.0, 100.0) == (0.0, 0.0, 0.0)
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 6.0, 100.0) == (0.0, 0.0, 0.0)   # slack
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 0.0, 100.0) == (0.0, 0.0, 0.0)   # not locked
-    assert belt_force(3.0, 4.0, 0.0, 0.0, -1.0, 100.0) == (0.0, 0.0, 0.0)
-    fx, fy, tension = belt_force(-1.0, 2.0, 1.0, 1.0, 1.0, 50.0)
+    assert belt(3.0, 4.0, 0.0, 0.0, 5.0, 100.0) == (0.0, 0.0, 0.0)
+    assert belt(3.0, 4.0, 0.0, 0.0, 6.0, 100.0) == (0.0, 0.0, 0.0)   # slack
+    assert belt(3.0, 4.0, 0.0, 0.0, 0.0, 100.0) == (0.0, 0.0, 0.0)   # not locked
+    assert belt(3.0, 4.0, 0.0, 0.0, -1.0, 100.0) == (0.0, 0.0, 0.0)
+    fx, fy, tension = belt(-1.0, 2.0, 1.0, 1.0, 1.0, 50.0)
     length = math.sqrt(5.0)
     assert tension == pytest.approx(50.0 * (length - 1.0), rel=1e-14)
     assert (fx, fy) == pytest.approx((tension * 2 / length, tension * -1 / length), rel=1e-14)
+    # damping acts on the stretching rate (moving away from the anchor at 0.6 m/s along the
+    # belt: (3, 4)/5 * v with v = (0.36, 0.48)), only while stretched, never below zero
+    _, _, t_damped = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, 0.36, 0.48, 50.0)
+    assert t_damped == pytest.approx(100.0 + 50.0 * 0.6, rel=1e-14)
+    _, _, t_paying_back = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, -3.6, -4.8, 50.0)
+    assert t_paying_back == 0.0
+    assert belt(3.0, 4.0, 0.0, 0.0, 5.5, 100.0, 3.6, 4.8, 50.0) == (0.0, 0.0, 0.0)
 
 
 def test_belt_strain_definition_in_the_state_derivative():
@@ -319,6 +329,7 @@ def test_belt_strain_definition_in_the_state_derivative():
         return np.array([x + math.cos(th) * lx - math.sin(th) * ly,
                          yh + math.sin(th) * lx + math.cos(th) * ly])
 
+    params = params.with_restraints("hardin2004")
     lap_anchor, shoulder_anchor = np.array([-0.95, 0.10]), np.array([-1.10, 0.95])
     lap_d = lap_anchor - world(0.12, 0.10)
     sh_d = shoulder_anchor - world(0.11, 0.30)

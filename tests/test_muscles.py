@@ -393,7 +393,7 @@ def test_musculotendon_length_hand_values(tables):
 
 
 def test_without_ankle_offset_ankle_muscles_are_slack_at_neutral(seated_q):
-    params = ModelParams().replace(muscles={"ankle_length_offset": False})
+    params = ModelParams().replace(muscles={"ankle_reference_deg": 0.0})
     table, const = muscle_table(params)
     # Literal table: L = L0 - sum d phi; at neutral L = L0 < L_slack for both ankle muscles.
     assert musculotendon_length(SOLEUS, 0.0, 0.0, 0.0, table, const) == pytest.approx(0.201)

@@ -12,11 +12,13 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from brake_env.params import (
     MUSCLE_NAMES,
     BodyParams,
+    CabinParams,
     ModelParams,
     SegmentParams,
     winter_segments,
@@ -123,10 +125,10 @@ def test_hash_stable_across_processes():
 
 @pytest.mark.parametrize("group, values", [
     ("muscles", {"damping": 0.001 * (1 + 1e-12)}),
-    ("muscles", {"ankle_length_offset": False}),
+    ("muscles", {"ankle_reference_deg": 89.0}),
     ("contacts", {"friction": 0.9}),
     ("body", {"gravity": 9.80665}),
-    ("cabin", {"toepan": ((0.0, 0.0), (0.30, 0.31))}),
+    ("cabin", {"toepan_angle_deg": 44.0}),
     ("integrator", {"rtol": 1e-4}),
     ("protocol", {"seated_duration": 2.5}),
 ])
@@ -346,7 +348,7 @@ def test_muscle_defaults_match_spec_table_1():
     assert (m.fv_a, m.fv_gmax, m.max_velocity, m.damping) == (0.25, 1.5, 10.0, 0.001)
     assert (m.activation_time, m.deactivation_time, m.min_stimulation) == (0.010, 0.040, 0.005)
     assert m.see_strain_at_max_force == 0.04
-    assert m.ankle_length_offset is True and m.activation_dynamics is True
+    assert m.ankle_reference_deg == 90.0 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -367,12 +369,13 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.11, 0.30))
     assert (b.lap_strain_at_reference, b.shoulder_strain_at_reference) == (0.15, 1.00)
     assert b.reference_force == 11120.0 and b.slack == 0.0
-    cab = p.cabin
-    assert cab.floorpan == ((-0.60, 0.0), (0.0, 0.0))
-    assert cab.toepan == ((0.0, 0.0), (0.30, 0.30))
-    assert set(cab.seat_pan) == {(-0.88, 0.17), (-0.40, 0.29)}
-    assert set(cab.seat_back) == {(-0.88, 0.17), (-1.155, 0.759)}
-    assert cab.seat_bight == (-0.88, 0.17)
+    # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat;
+    # with SPEC's seat bight the numbers reproduce SPEC's points)
+    cab = CabinParams(seat_bight=(-0.88, 0.17))
+    assert np.allclose(cab.floorpan, ((-0.60, 0.0), (0.0, 0.0)), atol=1e-12)
+    assert np.allclose(cab.toepan, ((0.0, 0.0), (0.30, 0.30)), atol=1e-12)
+    assert np.allclose(cab.seat_pan, ((-0.88, 0.17), (-0.40, 0.29)), atol=1e-12)
+    assert np.allclose(cab.seat_back, ((-1.155, 0.759), (-0.88, 0.17)), atol=1e-12)
     pr = p.protocol
     assert (pr.seated_duration, pr.ramp_duration, pr.hold_duration) == (2.0, 0.5, 0.5)
     assert pr.impact_time == 3.0 and pr.crash_margin == 0.05

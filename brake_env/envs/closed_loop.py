@@ -46,7 +46,11 @@ from brake_env.simulator.integrator import (
     Schedule,
     integrate,
 )
-from brake_env.simulator.protocol import N_BELTS, locked_belt_rest_lengths
+from brake_env.simulator.protocol import (
+    N_BELTS,
+    locked_belt_rest_lengths,
+    set_excursion_origins,
+)
 
 R_TRACKING, R_CRASH, R_EFFORT, R_BRAKING, R_POSTURE, R_UNSTABLE = range(len(CRASH_TERMS))
 N_TERMS = len(CRASH_TERMS)
@@ -90,6 +94,7 @@ class EpisodeRows(NamedTuple):
     belt_rest: np.ndarray
     peaks: np.ndarray
     peak_times: np.ndarray
+    peak_offsets: np.ndarray
     credited: np.ndarray
     target: np.ndarray
     diagnostics: np.ndarray
@@ -116,7 +121,8 @@ def allocate_episodes(n: int, history_length: int, pulse_width: int,
     return EpisodeRows(
         state=np.zeros((n, N_STATE)), step_size=np.zeros(n), t_impact=np.zeros(n),
         t_end=np.zeros(n), belt_rest=np.zeros((n, N_BELTS)), peaks=np.zeros((n, N_PEAKS)),
-        peak_times=np.zeros((n, N_PEAKS)), credited=np.zeros((n, 2)), target=np.zeros(n),
+        peak_times=np.zeros((n, N_PEAKS)), peak_offsets=np.zeros((n, N_PEAKS)),
+        credited=np.zeros((n, 2)), target=np.zeros(n),
         diagnostics=np.zeros((n, N_DIAG)), impact_diagnostics=np.zeros((n, N_DIAG)),
         impact_state=np.zeros((n, N_STATE)), stimulation=np.zeros((n, N_MUSCLES)),
         history=np.zeros((n, history_length, N_MUSCLES)), step=np.zeros(n, dtype=np.int64),
@@ -258,7 +264,8 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
         terms[i, m] = 0.0
 
     y = rows.state[i]
-    tracker = PeakTracker(True, rows.t_impact[i], rows.peaks[i], rows.peak_times[i])
+    tracker = PeakTracker(True, rows.t_impact[i], rows.peaks[i], rows.peak_times[i],
+                          rows.peak_offsets[i])
     pulse = rows.pulses[i, :rows.pulse_length[i]]
     t_imp = rows.t_impact[i]
     target = rows.target[i]
@@ -275,7 +282,8 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
                               Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt,
                                        pulse, zero_belts),
                               protocol.braking,
-                              PeakTracker(False, t_imp, tracker.values, tracker.times),
+                              PeakTracker(False, t_imp, tracker.values, tracker.times,
+                                          tracker.offsets),
                               record_dt, diag_out)
             if status == STATUS_OK:
                 t_pre = t_stop - t
@@ -286,7 +294,8 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
             rows.impacted[i] = True
             rows.impact_diagnostics[i, :] = rows.diagnostics[i]
             rows.impact_state[i, :] = y
-            locked_belt_rest_lengths(y, model.scalars, protocol.belt_slack, rows.belt_rest[i])
+            locked_belt_rest_lengths(y, model.belts, protocol.belt_slack, rows.belt_rest[i])
+            set_excursion_origins(rows.impact_diagnostics[i], rows.peak_offsets[i])
             braking, posture = constraint_penalties(rows.diagnostics[i], target, weights,
                                                     protocol)
             terms[i, R_BRAKING] = -braking

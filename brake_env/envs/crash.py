@@ -172,6 +172,7 @@ class CrashCore:
         r.belt_rest[i] = 0.0
         r.peaks[i] = -np.inf
         r.peak_times[i] = 0.0
+        r.peak_offsets[i] = 0.0
         r.credited[i] = 0.0
         r.target[i] = ctx.target_pedal_force
         r.diagnostics[i] = self.seated_diag

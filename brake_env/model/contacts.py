@@ -133,10 +133,10 @@ def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
 @inline_kernel
 def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_smooth):
     """Force (fx, fy) of surface k on element e, a point at (px, py) moving at (vx, vy), with the
-    normal force and the damping coefficients (c_n, c_t) >= 0 of the linearised law
-    dF/dv = -(c_n n n^T + c_t t t^T).  Zero when the point is outside the segment or not
-    penetrating.  (Indices rather than row views: views cost reference counting in the hot
-    loop.)"""
+    normal force, the damping coefficients (c_n, c_t) >= 0 of the linearised law
+    dF/dv = -(c_n n n^T + c_t t t^T) and the penetration (m).  Zero when the point is outside
+    the segment or not penetrating.  (Indices rather than row views: views cost reference
+    counting in the hot loop.)"""
     dx = px - surfaces[k, SURF_AX]
     dy = py - surfaces[k, SURF_AY]
     tx = surfaces[k, SURF_TX]
@@ -145,22 +145,22 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     ny = surfaces[k, SURF_NY]
     p = -(dx * nx + dy * ny)
     if p <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     along = dx * tx + dy * ty
     if (along < -surfaces[k, SURF_START_MARGIN]
             or along > surfaces[k, SURF_LENGTH] + surfaces[k, SURF_END_MARGIN]):
-        return 0.0, 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     p_dot = -(vx * nx + vy * ny)
     fn, c_n = normal_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],
                            elements[e, EL_P2], elements[e, EL_P3], elements[e, EL_P4],
                            elements[e, EL_P5], v_smooth)
     if fn == 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, p
     vt = vx * tx + vy * ty
     root = np.sqrt(vt * vt + v0 * v0)
     ft = -friction * fn * vt / root
     c_t = friction * fn * v0 * v0 / (root * root * root)
-    return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t
+    return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t, p
 
 
 @kernel
@@ -178,9 +178,11 @@ def surf_x_at_height(surf, y):
 
 
 @kernel
-def belt_force(px, py, anchor_x, anchor_y, rest_length, stiffness):
-    """Tension-only linear belt from the anchor to a body point; returns (fx, fy, tension) of the
-    force on the body point (N).  A non-positive rest length means the belt is not locked."""
+def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, stiffness, damping):
+    """Tension-only belt from the anchor to a body point at (px, py) moving at (vx, vy):
+    T = k (L - L0) + c dL/dt while the belt is stretched (L > L0), clamped at T >= 0 so a
+    damper never pulls a belt that is paying back; returns (fx, fy, T) of the force on the
+    body point (N).  A non-positive rest length means the belt is not locked."""
     if rest_length <= 0.0:
         return 0.0, 0.0, 0.0
     dx = anchor_x - px
@@ -189,4 +191,8 @@ def belt_force(px, py, anchor_x, anchor_y, rest_length, stiffness):
     if length <= rest_length:
         return 0.0, 0.0, 0.0
     tension = stiffness * (length - rest_length)
+    if damping != 0.0:
+        tension += damping * -(dx * vx + dy * vy) / length
+        if tension <= 0.0:
+            return 0.0, 0.0, 0.0
     return tension * dx / length, tension * dy / length, tension

@@ -62,7 +62,7 @@ def muscle_table(params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
     const[CONST_T_ACT] = m.activation_time
     const[CONST_T_DEACT] = m.deactivation_time
     const[CONST_U_MIN] = m.min_stimulation
-    const[CONST_ANKLE_OFFSET] = 0.5 * math.pi if m.ankle_length_offset else 0.0
+    const[CONST_ANKLE_OFFSET] = math.radians(m.ankle_reference_deg)
     const[CONST_ACT_DYNAMICS] = 1.0 if m.activation_dynamics else 0.0
     const[CONST_CE_GUARD] = m.ce_guard_length
     return table, const

@@ -32,6 +32,7 @@ from brake_env.simulator.protocol import (
     Protocol,
     locked_belt_rest_lengths,
     rejection_flags,
+    set_excursion_origins,
 )
 
 CRASH_ALWAYS = 0
@@ -121,7 +122,7 @@ def record_capacity(protocol: Protocol, crash_duration: float) -> int:
 
 
 @kernel
-def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end):
+def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end, offsets):
     y = trials.state[i]
     for k in range(N_STATE):
         y[k] = seated[k]
@@ -155,12 +156,14 @@ def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end
     trials.rejection[i] = flags
     if crash_mode == CRASH_NONE or (crash_mode == CRASH_ACCEPTED and flags != 0):
         return
-    locked_belt_rest_lengths(y, model.scalars, protocol.belt_slack, belts)
+    locked_belt_rest_lengths(y, model.belts, protocol.belt_slack, belts)
+    set_excursion_origins(trials.impact_diagnostics[i], offsets)
     crash = integrate(
         y, protocol.t_impact, trials.t_end[i], protocol.crash.max_step, model,
         Schedule(u, u, protocol.t_seated, protocol.t_ramp_end, protocol.t_impact,
                  protocol.pulse_dt, pulse, belts),
-        protocol.crash, PeakTracker(True, protocol.t_impact, peaks, trials.peak_times[i]),
+        protocol.crash, PeakTracker(True, protocol.t_impact, peaks, trials.peak_times[i],
+                                    offsets),
         Recording(trials.record_time[i, n_braking:], trials.record_state[i, n_braking:],
                   trials.record_diagnostics[i, n_braking:], RECORD_MIN_DT),
         diag_end)
@@ -176,8 +179,10 @@ def trial_rows(rows, trials, seated, model, protocol, crash_mode):
     one of ``CRASH_*``."""
     u_floor = np.full(N_MUSCLES, protocol.u_min)
     diag_end = np.zeros(N_DIAG)
+    offsets = np.zeros(N_PEAKS)
     for r in range(rows.shape[0]):
-        _trial_row(rows[r], trials, seated, model, protocol, crash_mode, u_floor, diag_end)
+        _trial_row(rows[r], trials, seated, model, protocol, crash_mode, u_floor, diag_end,
+                   offsets)
 
 
 __all__ = [

@@ -50,6 +50,8 @@ from brake_env.model.contacts import (
     GROUP_RIGHT_REARFOOT,
     SEG_FOOT_R,
     SEG_HAT,
+    SEG_THIGH_L,
+    SEG_THIGH_R,
     belt_force,
     element_table,
     surface_contact,
@@ -86,21 +88,32 @@ SC_GRAVITY = 0
 SC_FRICTION = 1
 SC_V0 = 2
 SC_VSMOOTH = 3
-SC_LAP_AX = 4
-SC_LAP_AY = 5
-SC_LAP_PX = 6
-SC_LAP_PY = 7
-SC_LAP_STRAIN = 8
-SC_SH_AX = 9
-SC_SH_AY = 10
-SC_SH_PX = 11
-SC_SH_PY = 12
-SC_SH_STRAIN = 13
-SC_BELT_FREF = 14
-SC_HEEL_X = 15
-SC_PLANTAR_Y = 16
-SC_BIGHT_Y = 17
-SC_COUNT = 18
+SC_BELT_FREF = 4
+SC_HEEL_X = 5
+SC_PLANTAR_Y = 6
+SC_BIGHT_Y = 7
+SC_HAT_MASS = 8
+SC_TT_STIFFNESS = 9
+SC_TT_DAMPING = 10
+SC_TT_OFFSET = 11
+SC_TT_START = 12
+SC_TT_END = 13
+SC_TT_STOP_DEPTH = 14
+SC_TT_STOP_STIFFNESS = 15
+SC_COUNT = 16
+
+BELT_LAP = 0
+BELT_SHOULDER = 1
+BELT_AX = 0
+BELT_AY = 1
+BELT_PX = 2
+BELT_PY = 3
+BELT_STRAIN = 4
+BELT_STIFFNESS = 5
+BELT_DAMPING_RATIO = 6
+BELT_COLUMNS = 7
+"""Belt table: anchor (vehicle frame), body point (HAT frame), elongation at the reference
+force, stiffness override (0: from the elongation) and damping ratio, one row per belt."""
 
 D_PEDAL_X = 0
 D_PEDAL_Y = 1
@@ -126,7 +139,12 @@ D_SEAT_X = 20
 D_SEAT_Y = 21
 D_MUSCLE = 22
 D_ACTIVATION = 28
-N_DIAG = 34
+D_TRUNK_THIGH = 34
+D_PENETRATION = 35
+D_TRUNK_PENETRATION = 36
+D_HIP_X = 37
+D_CHEST_X = 38
+N_DIAG = 39
 
 DIAG_NAMES = (
     "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
@@ -138,8 +156,11 @@ DIAG_NAMES = (
     "force_gastrocnemius", "force_soleus",
     "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
     "activation_vasti", "activation_gastrocnemius", "activation_soleus",
+    "trunk_thigh_force", "max_penetration", "trunk_thigh_penetration", "hip_x", "chest_x",
 )
-"""Names (and units by convention: N, m, m/s^2) of the diagnostics vector."""
+"""Names (and units by convention: N, m, m/s^2) of the diagnostics vector.  ``max_penetration``
+is the deepest penetration (m) of any contact element into a cabin surface it touches,
+``chest_x`` the x of the shoulder belt's body point (m)."""
 
 
 class CompiledModel(NamedTuple):
@@ -152,6 +173,8 @@ class CompiledModel(NamedTuple):
     elements: np.ndarray
     surfaces: np.ndarray
     scalars: np.ndarray
+    belts: np.ndarray
+    trunk_points: np.ndarray
 
 
 def compile_model(params: ModelParams) -> CompiledModel:
@@ -163,18 +186,28 @@ def compile_model(params: ModelParams) -> CompiledModel:
     sc[SC_FRICTION] = c.friction
     sc[SC_V0] = c.friction_velocity
     sc[SC_VSMOOTH] = c.velocity_smoothing
-    sc[SC_LAP_AX:SC_LAP_AY + 1] = belts.lap_anchor
-    sc[SC_LAP_PX:SC_LAP_PY + 1] = belts.lap_point
-    sc[SC_LAP_STRAIN] = belts.lap_strain_at_reference
-    sc[SC_SH_AX:SC_SH_AY + 1] = belts.shoulder_anchor
-    sc[SC_SH_PX:SC_SH_PY + 1] = belts.shoulder_point
-    sc[SC_SH_STRAIN] = belts.shoulder_strain_at_reference
     sc[SC_BELT_FREF] = belts.reference_force
     sc[SC_HEEL_X] = b.heel_x
     sc[SC_PLANTAR_Y] = b.plantar_y
     sc[SC_BIGHT_Y] = params.cabin.seat_bight[1]
+    sc[SC_HAT_MASS] = b.hat.mass
+    sc[SC_TT_STIFFNESS] = c.trunk_thigh_stiffness
+    sc[SC_TT_DAMPING] = c.trunk_thigh_damping
+    sc[SC_TT_OFFSET] = c.trunk_thigh_offset
+    sc[SC_TT_START], sc[SC_TT_END] = c.trunk_thigh_range
+    sc[SC_TT_STOP_DEPTH] = c.trunk_thigh_stop_depth
+    sc[SC_TT_STOP_STIFFNESS] = c.trunk_thigh_stop_stiffness
+    belt_table = np.zeros((2, BELT_COLUMNS))
+    belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
+                            belts.lap_stiffness, belts.damping_ratio)
+    belt_table[BELT_SHOULDER] = (*belts.shoulder_anchor, *belts.shoulder_point,
+                                 belts.shoulder_strain_at_reference, belts.shoulder_stiffness,
+                                 belts.damping_ratio)
+    trunk = np.array(c.trunk_points, dtype=np.float64).reshape(-1, 2)
+    if c.trunk_thigh_stiffness == 0.0 and c.trunk_thigh_damping == 0.0:
+        trunk = np.zeros((0, 2))
     return CompiledModel(segment_table(params), muscles, const, passive_table(params),
-                         element_table(params), surface_table(params), sc)
+                         element_table(params), surface_table(params), sc, belt_table, trunk)
 
 
 class Workspace(NamedTuple):
@@ -224,7 +257,13 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
     -------
     bool: False if the mass matrix is not positive definite or anything is non-finite.
     """
-    segments, muscles, mconst, passive, elements, surfaces, sc = model
+    segments = model.segments
+    muscles = model.muscles
+    mconst = model.muscle_const
+    passive = model.passive
+    elements = model.elements
+    surfaces = model.surfaces
+    sc = model.scalars
     (phi, omega, origin, origin_vel, j_origin, j_phi, bias_origin, seg_force, seg_damping, Q,
      chol, jc, cos_phi, sin_phi, sj) = ws
     q = y[IQ:IQ + N_COORDS]
@@ -260,8 +299,10 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
         for k in range(n_surfaces):
             if not (mask >> k) & 1:
                 continue
-            fx, fy, fn, c_n, c_t = surface_contact(px, py, vx, vy, elements, e, surfaces, k,
-                                                   friction, v0, v_smooth)
+            fx, fy, fn, c_n, c_t, depth = surface_contact(px, py, vx, vy, elements, e, surfaces,
+                                                          k, friction, v0, v_smooth)
+            if depth > diag[D_PENETRATION]:
+                diag[D_PENETRATION] = depth
             if fn == 0.0:
                 continue
             seg_force[s, 0] += fx
@@ -290,23 +331,37 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
 
     c0 = cos_phi[SEG_HAT]
     s0 = sin_phi[SEG_HAT]
-    for b in range(2):
-        off = SC_LAP_AX if b == 0 else SC_SH_AX
-        lx = sc[off + 2]
-        ly = sc[off + 3]
+    belts = model.belts
+    for b in range(belts.shape[0]):
+        lx = belts[b, BELT_PX]
+        ly = belts[b, BELT_PY]
         rx = c0 * lx - s0 * ly
         ry = s0 * lx + c0 * ly
-        strain = sc[off + 4]
         rest = belt_rest[b]
-        stiffness = sc[SC_BELT_FREF] / (strain * rest) if rest > 0.0 else 0.0
+        stiffness = 0.0
+        belt_damping = 0.0
+        if rest > 0.0:
+            stiffness = belts[b, BELT_STIFFNESS]
+            if stiffness == 0.0:
+                stiffness = sc[SC_BELT_FREF] / (belts[b, BELT_STRAIN] * rest)
+            belt_damping = (2.0 * belts[b, BELT_DAMPING_RATIO]
+                            * np.sqrt(stiffness * sc[SC_HAT_MASS]))
         fx, fy, tension = belt_force(origin[SEG_HAT, 0] + rx, origin[SEG_HAT, 1] + ry,
-                                     sc[off], sc[off + 1], rest, stiffness)
+                                     origin_vel[SEG_HAT, 0] - omega[SEG_HAT] * ry,
+                                     origin_vel[SEG_HAT, 1] + omega[SEG_HAT] * rx,
+                                     belts[b, BELT_AX], belts[b, BELT_AY], rest, stiffness,
+                                     belt_damping)
         seg_force[SEG_HAT, 0] += fx
         seg_force[SEG_HAT, 1] += fy
         seg_force[SEG_HAT, 2] += rx * fy - ry * fx
         diag[D_LAP + b] = tension
         contact_x += fx
         contact_y += fy
+        if b == BELT_SHOULDER:
+            diag[D_CHEST_X] = origin[SEG_HAT, 0] + rx
+    diag[D_HIP_X] = origin[SEG_HAT, 0]
+    _trunk_thigh_contact(model.trunk_points, sc, cos_phi, sin_phi, origin, origin_vel, omega,
+                         seg_force, diag)
     diag[D_EXT_X] = contact_x
     diag[D_EXT_Y] = contact_y
 
@@ -378,6 +433,69 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
         if not np.isfinite(ydot[k]):
             return False
     return True
+
+
+TRUNK_STOP_WIDTH = 0.02
+"""Penetration beyond the trunk-thigh stop depth (m) over which the stop stiffness doubles."""
+
+
+@kernel
+def _trunk_thigh_contact(points, sc, cos_phi, sin_phi, origin, origin_vel, omega, seg_force,
+                         diag):
+    """Trunk-thigh contact: anterior HAT points against the upper (anterior) surface of each
+    thigh, F = max(0, k p + c p_dot) (+ a stiffer abdomen beyond the stop depth), equal and
+    opposite on HAT and thigh.  Adds the total normal force and the deepest penetration (m) to
+    the diagnostics."""
+    if points.shape[0] == 0:
+        return
+    k = sc[SC_TT_STIFFNESS]
+    c = sc[SC_TT_DAMPING]
+    offset = sc[SC_TT_OFFSET]
+    s_start = sc[SC_TT_START]
+    s_end = sc[SC_TT_END]
+    stop = sc[SC_TT_STOP_DEPTH]
+    k_stop = sc[SC_TT_STOP_STIFFNESS]
+    ch = cos_phi[SEG_HAT]
+    sh = sin_phi[SEG_HAT]
+    for j in range(points.shape[0]):
+        rx = ch * points[j, 0] - sh * points[j, 1]
+        ry = sh * points[j, 0] + ch * points[j, 1]
+        px = origin[SEG_HAT, 0] + rx
+        py = origin[SEG_HAT, 1] + ry
+        vx = origin_vel[SEG_HAT, 0] - omega[SEG_HAT] * ry
+        vy = origin_vel[SEG_HAT, 1] + omega[SEG_HAT] * rx
+        for t in (SEG_THIGH_R, SEG_THIGH_L):
+            # Thigh frame: +x anterior (the contact normal), +y from the knee toward the hip.
+            nx = cos_phi[t]
+            ny = sin_phi[t]
+            dx = px - origin[t, 0]
+            dy = py - origin[t, 1]
+            along = -(-ny * dx + nx * dy)
+            p = offset - (nx * dx + ny * dy)
+            # Beyond 3 offsets the point is behind the thigh, not on it.
+            if p <= 0.0 or p > 3.0 * offset or along < s_start or along > s_end:
+                continue
+            qvx = origin_vel[t, 0] - omega[t] * dy
+            qvy = origin_vel[t, 1] + omega[t] * dx
+            p_dot = -((vx - qvx) * nx + (vy - qvy) * ny)
+            force = k * p + c * p_dot
+            if p > stop:
+                # The compressed abdomen stiffens progressively toward bone-on-bone contact.
+                excess = p - stop
+                force += k_stop * excess * (1.0 + (excess / TRUNK_STOP_WIDTH) ** 2)
+            if force <= 0.0:
+                continue
+            fx = force * nx
+            fy = force * ny
+            seg_force[SEG_HAT, 0] += fx
+            seg_force[SEG_HAT, 1] += fy
+            seg_force[SEG_HAT, 2] += rx * fy - ry * fx
+            seg_force[t, 0] -= fx
+            seg_force[t, 1] -= fy
+            seg_force[t, 2] -= dx * fy - dy * fx
+            diag[D_TRUNK_THIGH] += force
+            if p > diag[D_TRUNK_PENETRATION]:
+                diag[D_TRUNK_PENETRATION] = p
 
 
 @kernel
@@ -482,7 +600,7 @@ def evaluate(y: np.ndarray, u: np.ndarray, params: ModelParams | None = None,
     diag = np.zeros(N_DIAG)
     ok = state_derivative(np.ascontiguousarray(y, dtype=np.float64),
                           np.ascontiguousarray(u, dtype=np.float64), float(vehicle_accel),
-                          np.asarray(belt_rest, dtype=np.float64), tuple(model), make_workspace(),
+                          np.asarray(belt_rest, dtype=np.float64), model, make_workspace(),
                           ydot, diag, False, np.empty((N_COORDS, N_COORDS)),
                           np.empty((N_COORDS, N_COORDS)), np.empty(N_JAC))
     return ydot, diag, ok

@@ -35,10 +35,16 @@ from brake_env._jit import kernel
 from brake_env.model.body import N_COORDS, cholesky_factor, cholesky_substitute
 from brake_env.model.muscles import CONST_ACT_DYNAMICS, MUS_D_ANKLE, MUS_D_HIP, MUS_D_KNEE
 from brake_env.simulator.derivative import (
+    D_CHEST_X,
     D_F_AJ,
     D_F_AT,
     D_F_CF,
     D_F_RF,
+    D_HIP_X,
+    D_LAP,
+    D_PENETRATION,
+    D_SHOULDER,
+    D_TRUNK_THIGH,
     IACT,
     ILCE,
     IQD,
@@ -68,10 +74,24 @@ PK_F_AT = 1
 PK_F_CF = 2
 PK_F_AJ = 3
 PK_DORSIFLEXION = 4
-N_PEAKS = 5
-PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion")
-"""Running maxima tracked during the crash: forces (N) and ankle dorsiflexion (deg)."""
-_PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ)
+PK_TORSO_PITCH = 5
+PK_HIP_EXCURSION = 6
+PK_CHEST_EXCURSION = 7
+PK_LAP_BELT = 8
+PK_SHOULDER_BELT = 9
+PK_TRUNK_THIGH = 10
+PK_PENETRATION = 11
+N_PEAKS = 12
+PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "peak_torso_pitch",
+              "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
+              "trunk_thigh_force", "max_penetration")
+"""Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
+(deg), the kinematic checks (torso pitch forward of vertical, deg; forward excursion of the hip
+joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh forces, N;
+deepest penetration of a contact element into a cabin surface, m)."""
+_PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
+              D_TRUNK_THIGH, D_PENETRATION)
+"""Diagnostic of each peak (-1: from the state, dorsiflexion and torso pitch)."""
 
 CORNER_TOLERANCE = 1e-9
 """Relative overshoot of a step past a schedule corner that still lands on the corner."""
@@ -106,12 +126,14 @@ class StepControl(NamedTuple):
 
 class PeakTracker(NamedTuple):
     """Running maxima (:data:`PEAK_NAMES`) over every accepted state when ``track``:
-    ``values`` (N_PEAKS,) and ``times`` (N_PEAKS,, s after ``ref_time``), updated in place."""
+    ``values`` (N_PEAKS,) and ``times`` (N_PEAKS,, s after ``ref_time``), updated in place, of
+    the observed values minus ``offsets`` (N_PEAKS,: the impact positions of the excursions)."""
 
     track: bool
     ref_time: float
     values: np.ndarray
     times: np.ndarray
+    offsets: np.ndarray
 
 
 class Recording(NamedTuple):
@@ -140,7 +162,7 @@ class IntegrationStats(NamedTuple):
 @kernel
 def untracked_peaks():
     """A :class:`PeakTracker` that tracks nothing."""
-    return PeakTracker(False, 0.0, np.zeros(N_PEAKS), np.zeros(N_PEAKS))
+    return PeakTracker(False, 0.0, np.zeros(N_PEAKS), np.zeros(N_PEAKS), np.zeros(N_PEAKS))
 
 
 @kernel
@@ -247,15 +269,16 @@ def _observe(t, y, diag, tracker):
         return
     peaks = tracker.values
     peak_times = tracker.times
-    for p in range(len(_PEAK_DIAG)):
-        value = diag[_PEAK_DIAG[p]]
+    for p in range(N_PEAKS):
+        if p == PK_DORSIFLEXION:
+            value = y[5] * 180.0 / np.pi
+        elif p == PK_TORSO_PITCH:
+            value = -y[2] * 180.0 / np.pi
+        else:
+            value = diag[_PEAK_DIAG[p]] - tracker.offsets[p]
         if value > peaks[p]:
             peaks[p] = value
             peak_times[p] = t - tracker.ref_time
-    dorsi = y[5] * 180.0 / np.pi
-    if dorsi > peaks[PK_DORSIFLEXION]:
-        peaks[PK_DORSIFLEXION] = dorsi
-        peak_times[PK_DORSIFLEXION] = t - tracker.ref_time
 
 
 @kernel

@@ -29,19 +29,29 @@ from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import (
+    BELT_AX,
+    BELT_AY,
+    BELT_PX,
+    BELT_PY,
     D_BF,
+    D_CHEST_X,
+    D_F_AT,
     D_HAT_HEIGHT,
     D_HD,
+    D_HIP_X,
     N_MUSCLES,
-    SC_LAP_AX,
-    SC_SH_AX,
 )
-from brake_env.simulator.integrator import PEAK_NAMES, StepControl
+from brake_env.simulator.integrator import (
+    PEAK_NAMES,
+    PK_CHEST_EXCURSION,
+    PK_HIP_EXCURSION,
+    StepControl,
+)
 
 PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
-                    "hat_com_height")
+                    "hat_com_height", "achilles_force")
 """Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
-HAT COM height above the seat bight (m)."""
+HAT COM height above the seat bight (m) and the braking Achilles tendon force F_AT (N)."""
 
 REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
 """Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
@@ -128,26 +138,33 @@ def crash_end_time(t_impact: float, pulse_duration: float, crash_margin: float) 
 
 
 @kernel
-def locked_belt_rest_lengths(y, scalars, slack, out):
+def locked_belt_rest_lengths(y, belts, slack, out):
     """Lap and shoulder belt rest lengths (m) into out (2,) when the retractors lock in state y:
-    the anchor-to-point distances plus ``slack``.  ``scalars`` is ``CompiledModel.scalars``."""
-    x = y[0]
-    yy = y[1]
+    the anchor-to-point distances plus ``slack``.  ``belts`` is ``CompiledModel.belts``."""
     c = np.cos(y[2])
     s = np.sin(y[2])
     for b in range(N_BELTS):
-        off = SC_LAP_AX if b == 0 else SC_SH_AX
-        # SC_*_AX, _AY, _PX, _PY: anchor (vehicle frame), then the point on the HAT (HAT frame).
-        px = x + c * scalars[off + 2] - s * scalars[off + 3]
-        py = yy + s * scalars[off + 2] + c * scalars[off + 3]
-        out[b] = math.hypot(scalars[off] - px, scalars[off + 1] - py) + slack
+        lx = belts[b, BELT_PX]
+        ly = belts[b, BELT_PY]
+        px = y[0] + c * lx - s * ly
+        py = y[1] + s * lx + c * ly
+        out[b] = math.hypot(belts[b, BELT_AX] - px, belts[b, BELT_AY] - py) + slack
+
+
+@kernel
+def set_excursion_origins(impact_diagnostics, offsets):
+    """Peak offsets (N_PEAKS,) that make the tracked hip and chest positions excursions since
+    impact (m, forward positive); every other peak is absolute."""
+    offsets[:] = 0.0
+    offsets[PK_HIP_EXCURSION] = impact_diagnostics[D_HIP_X]
+    offsets[PK_CHEST_EXCURSION] = impact_diagnostics[D_CHEST_X]
 
 
 def belt_rest_lengths(y: np.ndarray, model: Any, slack: float = 0.0) -> np.ndarray:
     """Lap and shoulder belt rest lengths (2,) (m) when the retractors lock in state y (30,)
     of a :class:`~brake_env.simulator.derivative.CompiledModel`."""
     out = np.zeros(N_BELTS)
-    locked_belt_rest_lengths(np.ascontiguousarray(y, dtype=np.float64), model.scalars,
+    locked_belt_rest_lengths(np.ascontiguousarray(y, dtype=np.float64), model.belts,
                              float(slack), out)
     return out
 
@@ -190,6 +207,7 @@ def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) ->
         "knee_angle": math.degrees(y[KNEE_R]),
         "ankle_angle": math.degrees(y[ANKLE_R]),
         "hat_com_height": float(diag[D_HAT_HEIGHT]),
+        "achilles_force": float(diag[D_F_AT]),
         "accepted": flags == 0,
         "rejection_reasons": rejection_reasons(flags),
     }
@@ -241,5 +259,5 @@ __all__ = [
     "PRE_IMPACT_NAMES", "RECORD_MIN_DT", "REJECTION_REASONS", "STIMULATION_COLUMNS", "Protocol",
     "absolute_tolerances", "belt_rest_lengths", "compile_protocol", "crash_end_time",
     "locked_belt_rest_lengths", "peak_values", "pre_impact_variables", "rejection_flags",
-    "rejection_reasons", "resample_pulse", "result_columns", "result_row",
+    "rejection_reasons", "resample_pulse", "result_columns", "result_row", "set_excursion_origins",
 ]

@@ -1,0 +1,258 @@
+"""Calibration of the parameters the publication does not give, against its braking facts only
+(SPEC section 10): Table 2 (mean and SD of the accepted trials' pedal force, hip, knee and ankle
+angles and heel distance) and the braking Achilles tendon force range 0.8-3 kN.
+
+Free parameters (:data:`FREE_PARAMETERS`, each with bounds): the seat position (the bight's
+fore-aft and height), the seat pan and seat back angles, the back-contact depth of the L5/T4
+points, the ankle reference of the muscle-length table and the friction regularisation
+velocity.  Published values (Table 1, the contact laws, seat stiffness and damping, friction 1.0,
+the belts) stay.  Only the braking phase is simulated: the crash is never looked at.
+
+The objective uses common random numbers (the same stimulation sets for every candidate) and is
+minimised with CMA-ES (the maintained ``cma`` package); :func:`sensitivity` gives central finite
+differences of every statistic with respect to every free parameter.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from brake_env.params import ModelParams
+from brake_env.simulator.trial import simulate_trials
+
+TABLE2 = {
+    "pedal_force": (597.0, 202.0),
+    "hip_angle": (82.0, 11.0),
+    "knee_angle": (-76.0, 12.0),
+    "ankle_angle": (-22.0, 25.0),
+    "heel_distance": (0.132, 0.069),
+}
+"""Table 2 of the publication: mean and SD over the accepted trials (N, deg, m)."""
+
+ACHILLES_RANGE = (800.0, 3000.0)
+"""Braking Achilles tendon force from the lowest to the highest activation (N), publication."""
+
+MIN_ACCEPTED_FRACTION = 0.3
+"""Below this accepted fraction a candidate is penalised (the statistics become noise)."""
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """One calibrated parameter: its name, bounds and the SPEC default it starts from, and how a
+    value is written into the parameter record."""
+
+    name: str
+    low: float
+    high: float
+    default: float
+    unit: str
+    apply: Callable[[dict[str, dict[str, Any]], float, ModelParams], None]
+
+
+def _set_bight_x(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
+    y = g.get("cabin", {}).get("seat_bight", base.cabin.seat_bight)[1]
+    g.setdefault("cabin", {})["seat_bight"] = (v, y)
+
+
+def _set_bight_y(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
+    x = g.get("cabin", {}).get("seat_bight", base.cabin.seat_bight)[0]
+    g.setdefault("cabin", {})["seat_bight"] = (x, v)
+
+
+def _set(group: str, field: str) -> Callable[[dict[str, dict[str, Any]], float, ModelParams],
+                                             None]:
+    def apply(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
+        g.setdefault(group, {})[field] = float(v)
+
+    return apply
+
+
+def _set_back_depth(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
+    (_, y5), (_, y4) = base.contacts.back_points
+    # T4 sits 1 cm further back than L5, as in SPEC section 4's default points.
+    g.setdefault("contacts", {})["back_points"] = ((-v, y5), (-v - 0.01, y4))
+
+
+FREE_PARAMETERS = (
+    FreeParameter("seat_bight_x", -1.00, -0.76, -0.88, "m", _set_bight_x),
+    FreeParameter("seat_bight_y", 0.10, 0.28, 0.17, "m", _set_bight_y),
+    FreeParameter("seat_pan_angle_deg", 4.0, 22.0, 14.04, "deg",
+                  _set("cabin", "seat_pan_angle_deg")),
+    FreeParameter("seat_back_angle_deg", 15.0, 35.0, 25.03, "deg",
+                  _set("cabin", "seat_back_angle_deg")),
+    FreeParameter("back_depth", 0.06, 0.22, 0.09, "m", _set_back_depth),
+    FreeParameter("ankle_reference_deg", 60.0, 120.0, 90.0, "deg",
+                  _set("muscles", "ankle_reference_deg")),
+    FreeParameter("friction_velocity", 0.02, 0.5, 0.05, "m/s",
+                  _set("contacts", "friction_velocity")),
+)
+"""The parameters the publication does not give, with bounds (SPEC section 10)."""
+
+
+def params_for(values: Sequence[float], base: ModelParams | None = None,
+               free: Sequence[FreeParameter] = FREE_PARAMETERS) -> ModelParams:
+    """The parameter record with the free parameters set to ``values`` (their units)."""
+    base = base if base is not None else ModelParams()
+    groups: dict[str, dict[str, Any]] = {}
+    for p, v in zip(free, values, strict=True):
+        p.apply(groups, float(v), base)
+    return base.replace(**groups)
+
+
+def braking_statistics(trials: pd.DataFrame) -> dict[str, float]:
+    """Mean and SD (ddof 1) of the Table 2 variables over the accepted trials, the accepted
+    fraction and the 2nd/98th percentiles of the braking Achilles force."""
+    accepted = trials[trials["accepted"]]
+    out: dict[str, float] = {"accepted_fraction": len(accepted) / max(len(trials), 1)}
+    for name in TABLE2:
+        out[f"{name}_mean"] = float(accepted[name].mean()) if len(accepted) else math.nan
+        out[f"{name}_sd"] = float(accepted[name].std()) if len(accepted) > 1 else math.nan
+    force = accepted["achilles_force"].to_numpy()
+    out["achilles_force_p02"] = float(np.percentile(force, 2)) if len(force) else math.nan
+    out["achilles_force_p98"] = float(np.percentile(force, 98)) if len(force) else math.nan
+    return out
+
+
+def objective_terms(stats: dict[str, float]) -> dict[str, float]:
+    """The squared, SD-normalised misfits of the calibration targets (0 = on target)."""
+    terms = {}
+    for name, (mean, sd) in TABLE2.items():
+        terms[f"{name}_mean"] = ((stats[f"{name}_mean"] - mean) / sd) ** 2
+        terms[f"{name}_sd"] = (stats[f"{name}_sd"] / sd - 1.0) ** 2
+    low, high = ACHILLES_RANGE
+    terms["achilles_low"] = (max(0.0, stats["achilles_force_p02"] - low) / low) ** 2
+    terms["achilles_high"] = (max(0.0, high - stats["achilles_force_p98"]) / high) ** 2
+    short = max(0.0, MIN_ACCEPTED_FRACTION - stats["accepted_fraction"])
+    terms["acceptance"] = (short / MIN_ACCEPTED_FRACTION * 10.0) ** 2
+    return {k: (v if math.isfinite(v) else 1e3) for k, v in terms.items()}
+
+
+def evaluate(values: Sequence[float], stimulations: np.ndarray, base: ModelParams | None = None,
+             free: Sequence[FreeParameter] = FREE_PARAMETERS, workers: int | None = None
+             ) -> tuple[float, dict[str, float]]:
+    """(objective, statistics) of one candidate: braking trials only, on ``stimulations``."""
+    try:
+        params = params_for(values, base, free)
+        trials = simulate_trials(stimulations, params=params, crash="none", workers=workers)
+    except (ValueError, RuntimeError) as exc:
+        return 1e4, {"error": str(exc)}
+    stats = braking_statistics(trials)
+    terms = objective_terms(stats)
+    return float(sum(terms.values())), {**stats, **{f"misfit_{k}": v for k, v in terms.items()}}
+
+
+def _to_unit(values: Sequence[float], free: Sequence[FreeParameter]) -> np.ndarray:
+    return np.array([(v - p.low) / (p.high - p.low) for v, p in zip(values, free, strict=True)])
+
+
+def _from_unit(x: Sequence[float], free: Sequence[FreeParameter]) -> np.ndarray:
+    return np.array([p.low + min(max(v, 0.0), 1.0) * (p.high - p.low)
+                     for v, p in zip(x, free, strict=True)])
+
+
+def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evaluations: int = 300,
+              population: int | None = None, sigma0: float = 0.2,
+              start: Sequence[float] | None = None,
+              free: Sequence[FreeParameter] = FREE_PARAMETERS,
+              workers: int | None = None) -> dict[str, Any]:
+    """Run CMA-ES (bounds scaled to [0, 1]) and write ``history.csv`` (one row per evaluation,
+    appended as it runs) and ``result.json`` (best values, statistics, settings, run time).
+
+    Resumable: evaluations already in ``history.csv`` for the same settings are replayed into
+    the optimiser instead of being simulated again."""
+    import cma
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    stimulations = rng.uniform(0.0, 1.0, (n_trials, 6))
+    settings = {"n_trials": n_trials, "seed": seed, "max_evaluations": max_evaluations,
+                "population": population, "sigma0": sigma0,
+                "free": [p.name for p in free],
+                "start": list(start) if start is not None else [p.default for p in free]}
+    history_path = out / "history.csv"
+    done: dict[tuple[float, ...], float] = {}
+    settings_path = out / "settings.json"
+    if settings_path.exists() and json.loads(settings_path.read_text()) == settings \
+            and history_path.exists():
+        old = pd.read_csv(history_path)
+        for _, row in old.iterrows():
+            done[tuple(round(float(row[p.name]), 12) for p in free)] = float(row["objective"])
+    else:
+        settings_path.write_text(json.dumps(settings, indent=2))
+        history_path.unlink(missing_ok=True)
+    x0 = _to_unit(settings["start"], free)
+    options = {"bounds": [0.0, 1.0], "maxfevals": max_evaluations, "seed": seed + 1,
+               "verbose": -9}
+    if population:
+        options["popsize"] = population
+    es = cma.CMAEvolutionStrategy(list(x0), sigma0, options)
+    t0 = time.perf_counter()
+    best: tuple[float, np.ndarray, dict[str, float]] = (math.inf, x0, {})
+    evaluations = 0
+    while not es.stop():
+        candidates = es.ask()
+        scores = []
+        for x in candidates:
+            values = _from_unit(x, free)
+            key = tuple(round(float(v), 12) for v in values)
+            if key in done:
+                score, stats = done[key], {}
+            else:
+                score, stats = evaluate(values, stimulations, free=free, workers=workers)
+                row = {p.name: float(v) for p, v in zip(free, values, strict=True)}
+                row.update({"objective": score, **{k: v for k, v in stats.items()
+                                                    if isinstance(v, float)}})
+                pd.DataFrame([row]).to_csv(history_path, mode="a", index=False,
+                                           header=not history_path.exists())
+            evaluations += 1
+            scores.append(score)
+            if score < best[0]:
+                best = (score, values, stats)
+        es.tell(candidates, scores)
+    best_values = best[1]
+    if not best[2]:
+        _, best_stats = evaluate(best_values, stimulations, free=free, workers=workers)
+    else:
+        best_stats = best[2]
+    result = {"objective": best[0],
+              "values": {p.name: float(v) for p, v in zip(free, best_values, strict=True)},
+              "statistics": best_stats, "evaluations": evaluations,
+              "wall_time_s": time.perf_counter() - t0, "settings": settings}
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
+                relative_step: float = 0.05, free: Sequence[FreeParameter] = FREE_PARAMETERS,
+                workers: int | None = None) -> pd.DataFrame:
+    """Central finite differences of every braking statistic with respect to every free
+    parameter, at ``values`` (step: ``relative_step`` of each parameter's range), with common
+    random numbers.  Rows: parameters; columns: d(statistic)/d(parameter) in their units."""
+    stimulations = np.random.default_rng(seed).uniform(0.0, 1.0, (n_trials, 6))
+    rows = {}
+    for k, p in enumerate(free):
+        h = relative_step * (p.high - p.low)
+        up = np.array(values, dtype=float)
+        down = up.copy()
+        up[k] = min(up[k] + h, p.high)
+        down[k] = max(down[k] - h, p.low)
+        _, s_up = evaluate(up, stimulations, free=free, workers=workers)
+        _, s_down = evaluate(down, stimulations, free=free, workers=workers)
+        rows[p.name] = {name: (s_up[name] - s_down[name]) / (up[k] - down[k])
+                        for name in s_up if name in s_down and not name.startswith("misfit")
+                        and isinstance(s_up[name], float)}
+    return pd.DataFrame(rows).T
+
+
+__all__ = ["ACHILLES_RANGE", "FREE_PARAMETERS", "TABLE2", "FreeParameter", "braking_statistics",
+           "calibrate", "evaluate", "objective_terms", "params_for", "sensitivity"]

@@ -1,0 +1,93 @@
+"""Calibrate the unpublished parameters against the publication's braking facts (SPEC section
+10) and write the report of targets, achieved values and sensitivities.
+
+    python experiments/calibration/run_calibration.py [--out experiments/calibration/run]
+        [--trials 400] [--evaluations 250] [--seed 0]
+
+Resumable (rerun the same command). Outputs: ``history.csv`` (every evaluation), ``result.json``
+(the best parameters and their statistics, run time), ``sensitivity.csv`` and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.calibration import (
+    ACHILLES_RANGE,
+    FREE_PARAMETERS,
+    TABLE2,
+    calibrate,
+    sensitivity,
+)
+
+PROBE_START = (-0.84, 0.17, 14.04, 25.03, 0.185, 90.0, 0.18)
+"""Start: SPEC's cabin with the seat 4 cm forward, the back points 9.5 cm deeper and v0 =
+0.18 m/s (the probe of the physical-fidelity issue); the other values are SPEC's."""
+
+
+def write_report(out: Path, result: dict, table) -> None:
+    s = result["statistics"]
+    lines = ["# Calibration of the unpublished parameters (braking phase only)", "",
+             f"CMA-ES, {result['evaluations']} evaluations of {result['settings']['n_trials']} "
+             f"random stimulation sets (common random numbers, seed "
+             f"{result['settings']['seed']}), {result['wall_time_s'] / 60:.1f} min on 2 cores; "
+             f"objective {result['objective']:.3f}.", "",
+             "## Calibrated values", "", "| parameter | value | bounds | SPEC default |",
+             "| --- | --- | --- | --- |"]
+    for p in FREE_PARAMETERS:
+        lines.append(f"| {p.name} ({p.unit}) | {result['values'][p.name]:.4g} | "
+                     f"{p.low:g} to {p.high:g} | {p.default:g} |")
+    lines += ["", "## Targets (Table 2, accepted trials) against achieved", "",
+              "| variable | target mean (SD) | achieved mean (SD) | mean off by (target SDs) | "
+              "SD ratio |", "| --- | --- | --- | --- | --- |"]
+    for name, (mean, sd) in TABLE2.items():
+        m, d = s[f"{name}_mean"], s[f"{name}_sd"]
+        lines.append(f"| {name} | {mean:g} ({sd:g}) | {m:.4g} ({d:.3g}) | "
+                     f"{(m - mean) / sd:+.2f} | {d / sd:.2f} |")
+    lines += ["", f"Braking Achilles tendon force, 2nd-98th percentile over accepted trials: "
+              f"{s['achilles_force_p02']:.0f}-{s['achilles_force_p98']:.0f} N (publication "
+              f"{ACHILLES_RANGE[0]:.0f}-{ACHILLES_RANGE[1]:.0f} N). Accepted fraction "
+              f"{s['accepted_fraction']:.2f}.", "",
+              "## Sensitivity (central differences at the calibrated values)", "",
+              "d(statistic)/d(parameter), statistic units per parameter unit:", "",
+              table.to_markdown(floatfmt=".3g") if hasattr(table, "to_markdown") else
+              table.to_string()]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="experiments/calibration/run")
+    parser.add_argument("--trials", type=int, default=400)
+    parser.add_argument("--evaluations", type=int, default=250)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-sensitivity", action="store_true")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    result = calibrate(out, n_trials=args.trials, seed=args.seed,
+                       max_evaluations=args.evaluations, start=PROBE_START)
+    values = [result["values"][p.name] for p in FREE_PARAMETERS]
+    if args.no_sensitivity:
+        import pandas as pd
+
+        table = pd.DataFrame()
+    else:
+        table = sensitivity(values, n_trials=args.trials, seed=args.seed)
+        table.to_csv(out / "sensitivity.csv")
+    result["total_wall_time_s"] = time.perf_counter() - t0
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    write_report(out, result, table)
+    print(json.dumps({"objective": result["objective"], "values": result["values"]}, indent=2))
+    print(f"wrote {out / 'report.md'}", file=sys.stderr)
+    return 0 if np.isfinite(result["objective"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
