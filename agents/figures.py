@@ -1,5 +1,5 @@
 """Figures of the random-activation study (SPEC section 8): peaks against the predictors, the
-regression risk maps and the quality of the fits.
+regression risk maps, the quality of the fits and the distributions of the crash kinematics.
 
 Everything draws on :class:`matplotlib.figure.Figure` objects created directly (no pyplot), so it
 works under any backend and leaves no global state::
@@ -10,7 +10,9 @@ works under any backend and leaves no global state::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -31,6 +33,7 @@ __all__ = [
     "RISK_MAP_KA",
     "THRESHOLDS",
     "fit_quality_figure",
+    "kinematics_figure",
     "peaks_vs_predictors_figure",
     "risk_map_figure",
 ]
@@ -218,4 +221,89 @@ def fit_quality_figure(trials: pd.DataFrame, maps: Sequence[RiskMap],
             ax.grid(True, alpha=0.3)
     fig.suptitle(f"Eq. 2 predictions against the simulation ({len(data)} accepted, crashed, "
                  "stable trials)")
+    return fig
+
+
+CHECK_COLOR = "tab:green"
+BAND_COLOR = "tab:orange"
+MAX_BINS = 40
+
+
+def _shade_ranges(ax: Any, values: np.ndarray, check: tuple[float, float] | None,
+                  band: tuple[float, float] | None) -> None:
+    """Histogram of ``values`` with the check range (green) and literature band (orange,
+    hatched) shaded; the x limits take in the data and every finite range end."""
+    ends = [e for r in (check, band) if r is not None for e in r if math.isfinite(e)]
+    if check is not None and not math.isfinite(check[0]) and len(values) and values.min() >= 0:
+        ends.append(0.0)  # a non-negative quantity below a one-sided bound: show from 0
+    lo = min([float(values.min())] + ends) if len(values) else min(ends, default=0.0)
+    hi = max([float(values.max())] + ends) if len(values) else max(ends, default=1.0)
+    pad = 0.05 * (hi - lo) if hi > lo else 1.0
+    lo, hi = lo - pad, hi + pad
+    if check is not None:
+        ax.axvspan(max(check[0], lo), min(check[1], hi), color=CHECK_COLOR, alpha=0.18, lw=0)
+    if band is not None:
+        ax.axvspan(max(band[0], lo), min(band[1], hi), facecolor="none", edgecolor=BAND_COLOR,
+                   hatch="///", lw=0.8, alpha=0.9)
+    if len(values):
+        bins: Any = 10
+        if np.ptp(values) > 0:
+            bins = np.histogram_bin_edges(values, bins="auto")
+            bins = bins if len(bins) <= MAX_BINS + 1 else MAX_BINS
+        ax.hist(values, bins=bins, color="C0", alpha=0.8)
+        ax.axvline(float(np.median(values)), color="0.15", ls="--", lw=1.0)
+    else:
+        ax.text(0.5, 0.5, "no finite values", transform=ax.transAxes, ha="center",
+                va="center")
+    ax.set_xlim(lo, hi)
+    ax.grid(True, alpha=0.3)
+
+
+def kinematics_figure(trials: pd.DataFrame, variables: Sequence[Any],
+                      achilles_range_n: tuple[float, float] | None = None,
+                      figsize: tuple[float, float] | None = None) -> Figure:
+    """Histograms of the crash-kinematics outputs over the crashed, stable trials, one panel per
+    variable, with the kinematic check's pass range shaded green and the literature range
+    hatched orange.
+
+    ``variables`` holds records with the fields of :class:`agents.report.KinematicVariable`
+    (``column``, ``label``, ``unit``, ``scale``, ``band``, ``check``); those whose column the
+    trials lack are skipped.  With ``achilles_range_n`` (N) and an ``achilles_force`` column, a
+    last panel shows the braking Achilles tendon force over the accepted trials (in kN) with that
+    range as the literature band.
+    """
+    data = _usable(trials)
+    panels = []
+    for var in variables:
+        if var.column in data:
+            v = data[var.column].to_numpy(dtype=float) * var.scale
+            panels.append((f"{var.label} ({var.unit})", v[np.isfinite(v)], var.check,
+                           var.band))
+    if achilles_range_n is not None and "achilles_force" in trials:
+        acc = trials.loc[trials["accepted"].eq(True), "achilles_force"].to_numpy(dtype=float)
+        lo, hi = achilles_range_n
+        panels.append((f"braking Achilles tendon force, accepted trials (kN)\ntarget range "
+                       f"{lo / 1e3:g}-{hi / 1e3:g} kN (SPEC section 10)",
+                       acc[np.isfinite(acc)] / 1e3, None, (lo / 1e3, hi / 1e3)))
+    ncols = min(4, max(len(panels), 1))
+    nrows = max(1, math.ceil(len(panels) / ncols))
+    figsize = figsize or (3.6 * ncols + 0.6, 3.0 * nrows + 0.9)
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    for ax, (title, values, check, band) in zip(axes.flat, panels, strict=False):
+        _shade_ranges(ax, values, check, band)
+        if check is not None and len(values):
+            inside = float(np.mean((values >= check[0]) & (values <= check[1])))
+            title += f"\n{100 * inside:.0f} % in the check range"
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel("trials")
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    handles = [Patch(facecolor=CHECK_COLOR, alpha=0.18, label="check range (pass)"),
+               Patch(facecolor="none", edgecolor=BAND_COLOR, hatch="///",
+                     label="literature range"),
+               Line2D([], [], color="0.15", ls="--", lw=1.0, label="median")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)
+    fig.suptitle(f"Crash kinematics against the literature ({len(data)} crashed, stable "
+                 "trials)")
     return fig

@@ -11,11 +11,19 @@
     DIR/tables/coefficients.csv   our coefficients and standard errors beside Table 4's
     DIR/tables/injury.csv         dorsiflexion > 45 deg, forces beyond the references, Kuppa risk
     DIR/tables/peak_times.csv     when the peaks occur after impact
+    DIR/tables/fidelity.csv       the fidelity checks (SPEC section 10), one block per check
+                                  (column ``section``); the same numbers in DIR/fidelity.json
     DIR/risk_map_fit.json         our fitted risk map (brake_env.risk.RiskMap.to_dict())
     DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality
 
 Standard deviations are sample SDs (ddof = 1).  Means of forces are over the crashed, stable trials
 with finite peaks, which are exactly the accepted trials whose crash could be integrated.
+
+The *Fidelity* section (:func:`fidelity_tables`) sets the study beside what the model must
+reproduce (SPEC.md section 10, reference/restraints.md sections 2 and 6): Table 2 of the
+publication over the accepted trials, the braking Achilles tendon force range, when the peaks
+occur, and the crash kinematics against literature ranges.  Studies written before the kinematic
+outputs existed get "not recorded" in those rows.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -48,12 +56,21 @@ from brake_env.risk import (
 __all__ = [
     "PEAK_VARIABLES",
     "PRE_IMPACT_VARIABLES",
+    "CALIBRATION_TARGETS",
+    "KINEMATIC_VARIABLES",
+    "KinematicVariable",
     "acceptance_table",
+    "achilles_range",
+    "calibration_table",
     "coefficient_comparison",
+    "fidelity_tables",
     "injury_table",
+    "kinematic_check_table",
+    "kinematic_summary_table",
     "peak_force_table",
     "peak_time_table",
     "pre_impact_table",
+    "rebound_table",
     "write_report",
 ]
 
@@ -64,6 +81,7 @@ PRE_IMPACT_VARIABLES = (
     ("knee_angle", "KA, knee angle (flexion -)", "deg"),
     ("ankle_angle", "ankle angle (plantarflexion -)", "deg"),
     ("hat_com_height", "HAT COM height above the seat bight", "m"),
+    ("achilles_force", "F_AT, braking Achilles tendon force", "N"),
 )
 PEAK_VARIABLES = (
     ("F_RF", "rearfoot force", "N"),
@@ -79,6 +97,77 @@ TERMS = {
 KUPPA_50_PERCENT_N = 4572.0 / 0.670
 EARLY_PEAK_S = 0.060
 """The publication's peaks occurred within 60 ms of impact (SPEC section 7)."""
+DEFAULT_PULSE_DURATION_S = 0.1
+"""Pulse duration (s) assumed when study.json does not record one (the SPEC half-sine)."""
+
+CALIBRATION_TARGETS = (
+    ("pedal_force", "BF, brake pedal force", "N", 597.0, 202.0),
+    ("hip_angle", "hip angle (flexion +)", "deg", 82.0, 11.0),
+    ("knee_angle", "KA, knee angle (flexion -)", "deg", -76.0, 12.0),
+    ("ankle_angle", "ankle angle (plantarflexion -)", "deg", -22.0, 25.0),
+    ("heel_distance", "HD, heel distance to the toepan", "m", 0.132, 0.069),
+)
+"""Table 2 of the publication, over the accepted trials: (column, label, unit, mean, SD)."""
+MEAN_TOLERANCE_SD = 0.5
+"""A calibrated mean lies within this many target SDs of the target mean."""
+SD_TOLERANCE = 0.30
+"""A calibrated SD lies within this fraction of the target SD."""
+ACHILLES_RANGE_N = (800.0, 3000.0)
+"""Braking Achilles tendon force from the lowest to the highest activation (SPEC section 10)."""
+ACHILLES_PERCENTILES = (2.0, 98.0)
+TIMED_FORCES = ("F_RF", "F_CF", "F_AJ", "F_AT")
+"""Forces of the fidelity section's peak-time table."""
+REBOUND_FORCES = ("F_CF", "F_AJ")
+PASS_FRACTION = 0.95
+"""A kinematic check (and the publication's 60 ms) passes when this fraction of trials meets it."""
+
+
+class KinematicVariable(NamedTuple):
+    """A crash-kinematics output: ``column`` of trials.parquet, shown as ``value * scale`` in
+    ``unit``; ``literature`` (restraints.md) as text and, when it is numeric, as the ``band`` to
+    shade (display units); ``check`` (lo, hi) the pass range of the kinematic check (display units,
+    +-inf for one-sided), None if the variable is only summarised."""
+
+    column: str
+    label: str
+    unit: str
+    scale: float
+    literature: str
+    band: tuple[float, float] | None
+    check: tuple[float, float] | None
+    check_text: str
+
+
+KINEMATIC_VARIABLES = (
+    KinematicVariable(
+        "peak_torso_pitch", "peak torso (HAT) pitch, forward of vertical", "deg", 1.0,
+        "torso rotation of a few tens of degrees (about 25-45 deg from the initial recline), "
+        "never a fold onto the thighs; check model 31-39 deg forward of vertical",
+        None, (-math.inf, 60.0), "<= 60 deg forward of vertical"),
+    KinematicVariable(
+        "hip_excursion", "hip (H-point) forward excursion", "m", 1.0,
+        "H-point 0.10-0.15 m (PMHS 48 km/h: 0.12-0.15 m)", (0.10, 0.15), (0.05, 0.20),
+        "0.05-0.20 m"),
+    KinematicVariable(
+        "chest_excursion", "chest forward excursion", "m", 1.0,
+        "0.2-0.3 m (Hybrid III, 56 km/h NCAP)", (0.2, 0.3), None, ""),
+    KinematicVariable(
+        "lap_belt_force", "peak lap-belt force", "kN", 1e-3,
+        "about 5-9 kN (Hybrid III, 56 km/h NCAP, from memory); check model 11-14 kN",
+        (5.0, 9.0), None, ""),
+    KinematicVariable(
+        "shoulder_belt_force", "peak shoulder-belt force", "kN", 1e-3,
+        "7-10 kN at 48-56 km/h (PMHS 48 km/h: 7.8 +- 0.6 kN); up to 13 kN plausible at "
+        "61.5 km/h with a rigid HAT", (7.0, 10.0), (5.0, 13.0), "5-13 kN"),
+    KinematicVariable(
+        "trunk_thigh_force", "peak trunk-thigh contact force", "kN", 1e-3,
+        "small, a few kN (band drawn 0-5 kN; check model 4.7 kN)", (0.0, 5.0), None, ""),
+    KinematicVariable(
+        "max_penetration", "deepest penetration into a cabin surface", "mm", 1e3,
+        "none (model check: contacts are not passed through)", None, (-math.inf, 25.0),
+        "<= 25 mm"),
+)
+"""The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -142,7 +231,7 @@ def pre_impact_table(trials: pd.DataFrame) -> pd.DataFrame:
     """Mean, SD, min and max of the pre-impact variables over the accepted trials."""
     data = accepted_trials(trials)
     rows = [{"variable": name, "description": label, "unit": unit, **_describe(data[name])}
-            for name, label, unit in PRE_IMPACT_VARIABLES]
+            for name, label, unit in PRE_IMPACT_VARIABLES if name in data]
     return pd.DataFrame(rows)
 
 
@@ -231,29 +320,213 @@ def injury_table(trials: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def peak_time_table(trials: pd.DataFrame, pulse_duration: float | None = None,
+def peak_time_table(trials: pd.DataFrame,
+                    pulse_duration: float | None = DEFAULT_PULSE_DURATION_S,
                     window: float | None = None) -> pd.DataFrame:
-    """When the peaks occur (s after impact): median, quartiles, the fraction within 60 ms (the
-    publication's), after the pulse ended and on the last 0.5 ms of the window (peak possibly
-    cut off by the end of the simulation)."""
+    """When the peaks occur (s after impact) over the crashed, stable trials: median, quartiles,
+    the fraction within 60 ms (the publication's), within the pulse (t <= ``pulse_duration``),
+    after it, and on the last 0.5 ms of the window (peak possibly cut off by the end of the
+    simulation).  One row per peak of :data:`PEAK_VARIABLES`, then per kinematic peak that the
+    study recorded.  ``pulse_duration`` None leaves the pulse columns empty."""
     data = crashed_trials(trials)
     rows = []
-    for name, label, _ in PEAK_VARIABLES:
+    names = [(name, label) for name, label, _ in PEAK_VARIABLES]
+    names += [(v.column, v.label) for v in KINEMATIC_VARIABLES if f"t_{v.column}" in data]
+    for name, label in names:
         t = data[f"t_{name}"].to_numpy(dtype=float)
         t = t[np.isfinite(t)]
-        row: dict[str, Any] = {"variable": name, "description": label, "n": len(t)}
+        row: dict[str, Any] = {"variable": name, "description": label, "n": len(t),
+                               "pulse_s": pulse_duration}
         if len(t):
             q1, med, q3 = np.percentile(t, [25, 50, 75])
             row.update(median_s=med, q1_s=q1, q3_s=q3, within_60ms=float(np.mean(
                 t <= EARLY_PEAK_S)))
             if pulse_duration is not None:
+                row["within_pulse"] = float(np.mean(t <= pulse_duration))
                 row["after_pulse"] = float(np.mean(t > pulse_duration))
             if window is not None:
                 row["at_window_end"] = float(np.mean(t >= window - 5e-4))
         rows.append(row)
     cols = ["variable", "description", "n", "median_s", "q1_s", "q3_s", "within_60ms",
-            "after_pulse", "at_window_end"]
+            "pulse_s", "within_pulse", "after_pulse", "at_window_end"]
     return pd.DataFrame(rows).reindex(columns=cols)
+
+
+# ---------------------------------------------------------------------------------------------
+# fidelity (SPEC section 10)
+# ---------------------------------------------------------------------------------------------
+
+
+def _finite(values: pd.Series) -> np.ndarray:
+    v = values.to_numpy(dtype=float)
+    return v[np.isfinite(v)]
+
+
+def calibration_table(trials: pd.DataFrame) -> pd.DataFrame:
+    """Table 2 of the publication beside the accepted trials: our mean and SD, the mean's offset
+    in target SDs, the SD ratio, and whether the mean lies within 0.5 target SD and the SD within
+    30 % of the target SD."""
+    data = accepted_trials(trials)
+    rows = []
+    for name, label, unit, mean, sd in CALIBRATION_TARGETS:
+        row: dict[str, Any] = {"variable": name, "description": label, "unit": unit,
+                               "target_mean": mean, "target_sd": sd,
+                               "recorded": name in data}
+        if name in data:
+            d = _describe(data[name])
+            offset = (d["mean"] - mean) / sd
+            ratio = d["sd"] / sd
+            mean_ok = bool(abs(offset) <= MEAN_TOLERANCE_SD) if math.isfinite(offset) else None
+            sd_ok = bool(abs(ratio - 1.0) <= SD_TOLERANCE) if math.isfinite(ratio) else None
+            row.update(n=d["n"], mean=d["mean"], sd=d["sd"], offset_sd=offset, sd_ratio=ratio,
+                       mean_ok=mean_ok, sd_ok=sd_ok,
+                       passed=None if mean_ok is None or sd_ok is None else mean_ok and sd_ok)
+        rows.append(row)
+    cols = ["variable", "description", "unit", "recorded", "n", "target_mean", "target_sd",
+            "mean", "sd", "offset_sd", "sd_ratio", "mean_ok", "sd_ok", "passed"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def achilles_range(trials: pd.DataFrame) -> pd.DataFrame:
+    """The braking Achilles tendon force over the accepted trials against 0.8-3 kN: one row for
+    the 2nd-98th percentile range and one for min-max; each passes when it spans at least
+    0.8-3 kN (low end <= 800 N and high end >= 3000 N)."""
+    data = accepted_trials(trials)
+    lo_t, hi_t = ACHILLES_RANGE_N
+    recorded = "achilles_force" in data
+    v = _finite(data["achilles_force"]) if recorded else np.zeros(0)
+    rows = []
+    for measure in ("percentile_2_98", "min_max"):
+        row: dict[str, Any] = {"measure": measure, "recorded": recorded, "n": len(v),
+                               "target_low": lo_t, "target_high": hi_t}
+        if len(v):
+            if measure == "min_max":
+                low, high = float(v.min()), float(v.max())
+            else:
+                low, high = (float(x) for x in np.percentile(v, ACHILLES_PERCENTILES))
+            row.update(low=low, high=high, passed=bool(low <= lo_t and high >= hi_t))
+        rows.append(row)
+    cols = ["measure", "recorded", "n", "low", "high", "target_low", "target_high", "passed"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def rebound_table(trials: pd.DataFrame,
+                  pulse_duration: float = DEFAULT_PULSE_DURATION_S) -> pd.DataFrame:
+    """Fraction of the crashed, stable trials whose overall F_CF (F_AJ, either) peak comes after
+    the pulse: exactly the trials whose post-pulse load exceeded the load during the pulse (the
+    peak during the pulse itself is not stored)."""
+    data = crashed_trials(trials)
+    late = {}
+    for force in REBOUND_FORCES:
+        t = data[f"t_{force}"].to_numpy(dtype=float)
+        late[force] = np.where(np.isfinite(t), t > pulse_duration, np.nan)
+    rows = []
+    for name, mask in (*late.items(),
+                       (" or ".join(REBOUND_FORCES), np.fmax(*late.values()))):
+        m = mask[np.isfinite(mask)]
+        rows.append({"variable": name, "n": len(m), "pulse_s": pulse_duration,
+                     "count": int(m.sum()), "fraction": float(m.mean()) if len(m) else np.nan})
+    return pd.DataFrame(rows)
+
+
+def kinematic_check_table(trials: pd.DataFrame) -> pd.DataFrame:
+    """The kinematic checks over the crashed, stable trials: the fraction inside each check's
+    range and whether at least 95 % are ("not recorded": ``recorded`` False, no numbers)."""
+    data = crashed_trials(trials)
+    rows = []
+    for var in KINEMATIC_VARIABLES:
+        if var.check is None:
+            continue
+        lo, hi = var.check
+        row: dict[str, Any] = {"variable": var.column, "description": var.label,
+                               "unit": var.unit, "target": var.check_text, "low": lo,
+                               "high": hi, "recorded": var.column in data,
+                               "required_fraction": PASS_FRACTION}
+        if var.column in data:
+            v = _finite(data[var.column]) * var.scale
+            ok = (v >= lo) & (v <= hi)
+            row.update(n=len(v), count=int(ok.sum()),
+                       fraction=float(ok.mean()) if len(v) else np.nan,
+                       passed=bool(ok.mean() >= PASS_FRACTION) if len(v) else None)
+        rows.append(row)
+    cols = ["variable", "description", "unit", "target", "low", "high", "recorded", "n",
+            "count", "fraction", "required_fraction", "passed"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def kinematic_summary_table(trials: pd.DataFrame, window: float | None = None) -> pd.DataFrame:
+    """Median, 5th and 95th percentile, min and max (display units) of each kinematic output over
+    the crashed, stable trials, beside the literature range (restraints.md); with the crash
+    ``window`` (s), the fraction of peaks on its last 0.5 ms (``at_window_end``: the peak may
+    have been cut off, the value is then a lower bound)."""
+    data = crashed_trials(trials)
+    rows = []
+    for var in KINEMATIC_VARIABLES:
+        row: dict[str, Any] = {"variable": var.column, "description": var.label,
+                               "unit": var.unit, "recorded": var.column in data,
+                               "literature": var.literature,
+                               "band_low": var.band[0] if var.band else np.nan,
+                               "band_high": var.band[1] if var.band else np.nan}
+        if var.column in data:
+            v = _finite(data[var.column]) * var.scale
+            row["n"] = len(v)
+            if len(v):
+                p5, med, p95 = np.percentile(v, [5, 50, 95])
+                row.update(median=med, p5=p5, p95=p95, min=float(v.min()), max=float(v.max()))
+            if window is not None and f"t_{var.column}" in data:
+                t = _finite(data[f"t_{var.column}"])
+                row["at_window_end"] = float(np.mean(t >= window - 5e-4)) if len(t) else np.nan
+        rows.append(row)
+    cols = ["variable", "description", "unit", "recorded", "n", "median", "p5", "p95", "min",
+            "max", "at_window_end", "band_low", "band_high", "literature"]
+    return pd.DataFrame(rows).reindex(columns=cols)
+
+
+def fidelity_tables(trials: pd.DataFrame,
+                    pulse_duration: float = DEFAULT_PULSE_DURATION_S,
+                    window: float | None = None) -> dict[str, pd.DataFrame]:
+    """Every table of the Fidelity section, by name: ``calibration``, ``achilles``,
+    ``peak_times`` (F_RF, F_CF, F_AJ, F_AT, with ``meets_publication``: at least 95 % within
+    60 ms), ``rebound``, ``kinematic_checks`` and ``kinematics``."""
+    times = peak_time_table(trials, pulse_duration, window)
+    times = times.loc[times["variable"].isin(TIMED_FORCES)].set_index("variable")
+    times = times.reindex(list(TIMED_FORCES)).reset_index()
+    times["meets_publication"] = [bool(x >= PASS_FRACTION) if math.isfinite(x) else None
+                                  for x in times["within_60ms"].astype(float)]
+    return {
+        "calibration": calibration_table(trials),
+        "achilles": achilles_range(trials),
+        "peak_times": times,
+        "rebound": rebound_table(trials, pulse_duration),
+        "kinematic_checks": kinematic_check_table(trials),
+        "kinematics": kinematic_summary_table(trials, window),
+    }
+
+
+def _json_value(x: Any) -> Any:
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, int | np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if x is None or (isinstance(x, float) and math.isnan(x)) or x is pd.NA:
+        return None
+    return x
+
+
+def fidelity_records(tables: dict[str, pd.DataFrame]) -> dict[str, list[dict[str, Any]]]:
+    """The fidelity tables as JSON-ready records (NaN as None)."""
+    return {name: [{k: _json_value(v) for k, v in row.items()}
+                   for row in frame.to_dict("records")]
+            for name, frame in tables.items()}
+
+
+def fidelity_csv(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The fidelity tables stacked into one frame, the table's name in column ``section``."""
+    return pd.concat([frame.assign(section=name) for name, frame in tables.items()],
+                     ignore_index=True).pipe(
+        lambda f: f.reindex(columns=["section"] + [c for c in f.columns if c != "section"]))
 
 
 def domain_coverage(trials: pd.DataFrame) -> dict[str, float]:
@@ -359,6 +632,7 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
     from agents.figures import (
         RISK_MAP_KA,
         fit_quality_figure,
+        kinematics_figure,
         peaks_vs_predictors_figure,
         risk_map_figure,
     )
@@ -384,9 +658,11 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
             json.dumps(ours.to_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
     pulse = study.get("pulse", {})
-    pulse_duration = pulse.get("duration_s")
+    recorded_pulse = pulse.get("duration_s")
+    pulse_duration = float(recorded_pulse) if recorded_pulse is not None \
+        else DEFAULT_PULSE_DURATION_S
     margin = (study.get("params", {}).get("protocol", {}) or {}).get("crash_margin")
-    window = pulse_duration + margin if pulse_duration is not None and margin is not None \
+    window = pulse_duration + margin if recorded_pulse is not None and margin is not None \
         else None
 
     acceptance = acceptance_table(trials, study.get("acceptance"))
@@ -396,10 +672,16 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
     injury = injury_table(trials)
     times = peak_time_table(trials, pulse_duration, window)
     coverage = domain_coverage(trials)
+    fidelity = fidelity_tables(trials, pulse_duration, window)
     csv = {"acceptance": acceptance, "pre_impact": pre, "peak_forces": peaks,
-           "coefficients": coefs, "injury": injury, "peak_times": times}
+           "coefficients": coefs, "injury": injury, "peak_times": times,
+           "fidelity": fidelity_csv(fidelity)}
     for name, frame in csv.items():
         frame.to_csv(tables_dir / f"{name}.csv", index=False, float_format="%.10g")
+    (root / "fidelity.json").write_text(json.dumps(
+        {"pulse_duration_s": pulse_duration, "pulse_duration_recorded": recorded_pulse is not None,
+         "pass_fraction": PASS_FRACTION, **fidelity_records(fidelity)},
+        indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
     # Figures.
     figures = []
@@ -427,8 +709,18 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
         figures.append(("fit_quality.png", "Simulated against predicted peak forces, for the "
                         "published map and our fit (diagonal: perfect prediction)."))
 
+    kinematic_recorded = [v for v in KINEMATIC_VARIABLES if v.column in trials]
+    if has_crashes and kinematic_recorded:
+        _save(kinematics_figure(trials, kinematic_recorded, achilles_range_n=ACHILLES_RANGE_N),
+              figures_dir / "kinematics.png")
+        figures.append(("kinematics.png", "Distributions of the crash kinematics over the "
+                        "crashed, stable trials (and of the braking Achilles tendon force over "
+                        "the accepted trials): green, the range of the kinematic check; orange "
+                        "hatched, the literature range (restraints.md); dashed, the median."))
+
     text = _markdown(root, study, trials, acceptance, pre, peaks, coefs, injury, times,
-                     coverage, ours, fit_error, figures, window)
+                     coverage, ours, fit_error, figures, window, fidelity, pulse_duration,
+                     recorded_pulse is not None)
     path = root / "report.md"
     path.write_text(text, encoding="utf-8")
     return path
@@ -438,7 +730,8 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
               pre: pd.DataFrame, peaks: pd.DataFrame, coefs: pd.DataFrame,
               injury: pd.DataFrame, times: pd.DataFrame, coverage: dict[str, float],
               ours: RiskMap | None, fit_error: str | None, figures: list[tuple[str, str]],
-              window: float | None) -> str:
+              window: float | None, fidelity: dict[str, pd.DataFrame], pulse_duration: float,
+              pulse_recorded: bool) -> str:
     t = study.get("timing", {})
     v = study.get("versions", {})
     pulse = study.get("pulse", {})
@@ -558,8 +851,158 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
                      "`brake-env simulate --plot`).")
     out.append(" ".join(notes) + "\n")
 
+    out.extend(_fidelity_markdown(fidelity, pulse_duration, pulse_recorded,
+                                  any(name == "kinematics.png" for name, _ in figures)))
+
     out.append("## Figures\n")
     for name, caption in figures:
         out.append(f"**{name}**: {caption}\n")
         out.append(f"![{name}](figures/{name})\n")
     return "\n".join(out)
+
+
+NOT_RECORDED = "not recorded"
+
+
+def _verdict(passed: Any) -> str:
+    if passed is None or (isinstance(passed, float) and math.isnan(passed)):
+        return "–"
+    return "**pass**" if bool(passed) else "**FAIL**"
+
+
+def _scaled(value: Any, scale: float, digits: int = 3) -> str:
+    try:
+        return _fmt(float(value) * scale, digits)
+    except (TypeError, ValueError):
+        return "–"
+
+
+def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
+                       pulse_recorded: bool, has_figure: bool) -> list[str]:
+    """The Fidelity section (SPEC.md section 10; restraints.md sections 2 and 6)."""
+    out = ["## Fidelity\n",
+           "What the model must reproduce (SPEC.md section 10) and the literature ranges of the "
+           "crash kinematics (reference/restraints.md sections 2 and 6), beside this study. "
+           "Every number is in [tables/fidelity.csv](tables/fidelity.csv) (column `section`) "
+           "and [fidelity.json](fidelity.json).\n"]
+    verdicts: list[tuple[str, Any]] = []
+    missing: list[str] = []
+
+    cal = tables["calibration"]
+    n_acc = int(cal["n"].dropna().max()) if cal["n"].notna().any() else 0
+    out.append(f"### Calibration targets (Table 2 of the publication; accepted trials, "
+               f"n = {n_acc})\n")
+    rows = []
+    for r in cal.to_dict("records"):
+        target = f"{_fmt(r['target_mean'], 3)} ({_fmt(r['target_sd'], 3)})"
+        if not r["recorded"]:
+            rows.append([f"{r['description']} ({r['unit']})", target, NOT_RECORDED, "–", "–",
+                         "–"])
+            missing.append(f"Table 2 {r['variable']}")
+            continue
+        rows.append([f"{r['description']} ({r['unit']})", target,
+                     f"{_fmt(r['mean'], 3)} ({_fmt(r['sd'], 3)})",
+                     f"{r['offset_sd']:+.2f}" if math.isfinite(r["offset_sd"]) else "–",
+                     _fmt(r["sd_ratio"], 3), _verdict(r["passed"])])
+        verdicts.append((f"Table 2 {r['variable']}", r["passed"]))
+    out.append(_md(["variable", "target mean (SD)", "ours mean (SD)",
+                    "mean offset (target SDs)", "SD ratio (ours / target)", "verdict"],
+                   rows) + "\n")
+    out.append(f"Pass: mean within {MEAN_TOLERANCE_SD:g} target SD and SD within "
+               f"{100 * SD_TOLERANCE:.0f} % of the target SD (ratio "
+               f"{1 - SD_TOLERANCE:g}-{1 + SD_TOLERANCE:g}).\n")
+
+    ach = tables["achilles"]
+    lo_t, hi_t = ACHILLES_RANGE_N
+    if not bool(ach["recorded"].iloc[0]):
+        out.append(f"Braking Achilles tendon force (target: spans at least {lo_t / 1e3:g}-"
+                   f"{hi_t / 1e3:g} kN over the accepted trials): {NOT_RECORDED}.\n")
+        missing.append("Achilles force range")
+    else:
+        rows = []
+        labels = {"percentile_2_98": "2nd-98th percentile", "min_max": "min-max"}
+        for r in ach.to_dict("records"):
+            rows.append([labels[r["measure"]], str(int(r["n"])),
+                         f"{_scaled(r['low'], 1e-3)}-{_scaled(r['high'], 1e-3)} kN",
+                         f"spans at least {lo_t / 1e3:g}-{hi_t / 1e3:g} kN",
+                         _verdict(r["passed"])])
+            verdicts.append((f"Achilles force {labels[r['measure']]}", r["passed"]))
+        out.append(_md(["braking Achilles tendon force (accepted trials)", "n", "range",
+                        "target", "verdict"], rows) + "\n")
+
+    times = tables["peak_times"]
+    n_crash = int(times["n"].max()) if len(times) and times["n"].notna().any() else 0
+    pulse_ms = 1e3 * pulse_duration
+    pulse_note = "" if pulse_recorded else " (not in study.json: 100 ms assumed)"
+    out.append(f"### Peak times (crashed, stable trials, n = {n_crash}; pulse "
+               f"{pulse_ms:g} ms{pulse_note})\n")
+    rows = []
+    for r in times.to_dict("records"):
+        if not math.isfinite(float(r["n"])) or not r["n"]:
+            missing_text = NOT_RECORDED if not math.isfinite(float(r["n"])) else "no trials"
+            rows.append([str(r["variable"]), missing_text, "–", "–", "–", "–"])
+            missing.append(f"{r['variable']} peak time")
+            continue
+        rows.append([str(r["variable"]), _fmt(1e3 * r["median_s"], 3), _pct(r["within_60ms"]),
+                     _pct(r["within_pulse"]), _pct(r["after_pulse"]),
+                     _verdict(r["meets_publication"])])
+        verdicts.append((f"{r['variable']} peak within 60 ms", r["meets_publication"]))
+    out.append(_md(["peak", "median (ms)", "within 60 ms (publication)",
+                    f"within the pulse (0-{pulse_ms:g} ms)", "after the pulse",
+                    f"verdict (>= {100 * PASS_FRACTION:.0f} % within 60 ms)"], rows) + "\n")
+    reb = tables["rebound"]
+    parts = [f"{r.variable} {_pct(r.fraction)} ({r.count} of {r.n})" for r in reb.itertuples()]
+    out.append("**Rebound check**: fraction of the crashed trials whose F_CF or F_AJ peak "
+               "after the pulse exceeds the peak during the pulse: " + "; ".join(parts)
+               + ". The peak during the pulse is not stored; these are the trials whose "
+               "overall peak comes after the pulse, which are exactly the trials whose "
+               "post-pulse load was the harder.\n")
+
+    checks = tables["kinematic_checks"]
+    kin = tables["kinematics"]
+    out.append(f"### Crash kinematics against the literature (crashed, stable trials, "
+               f"n = {n_crash})\n")
+    rows = []
+    for r in checks.to_dict("records"):
+        label = f"{r['description']} ({r['unit']})"
+        if not r["recorded"]:
+            rows.append([label, r["target"], NOT_RECORDED, "–"])
+            missing.append(f"{r['variable']} {r['target']}")
+            continue
+        rows.append([label, r["target"], f"{_pct(r['fraction'])} ({int(r['count'])} of "
+                     f"{int(r['n'])})", _verdict(r["passed"])])
+        verdicts.append((f"{r['variable']} {r['target']}", r["passed"]))
+    out.append(_md(["check", "target", "trials meeting it",
+                    f"verdict (>= {100 * PASS_FRACTION:.0f} % of trials)"], rows) + "\n")
+    rows = []
+    for r in kin.to_dict("records"):
+        label = f"{r['description']} ({r['unit']})"
+        if not r["recorded"]:
+            rows.append([label, NOT_RECORDED, "–", "–", "–", r["literature"]])
+            continue
+        rows.append([label, _fmt(r["median"], 3), _fmt(r["p5"], 3), _fmt(r["p95"], 3),
+                     f"{_fmt(r['min'], 3)} to {_fmt(r['max'], 3)}", r["literature"]])
+    out.append(_md(["output", "median", "5th pct", "95th pct", "min to max",
+                    "literature (restraints.md)"], rows, "lrrrrl") + "\n")
+    cut = [f"{r['description']} ({_pct(r['at_window_end'])})" for r in kin.to_dict("records")
+           if math.isfinite(float(r["at_window_end"])) and r["at_window_end"] > 0.5]
+    if cut:
+        out.append("**Peaks cut off by the crash window**: most peaks of " + "; ".join(cut)
+                   + " lie on the window's last 0.5 ms, so those values are lower bounds "
+                   "(the motion was still growing when the simulation ended).\n")
+    if not kin["recorded"].any():
+        out.append("This study predates the kinematic outputs (trials.parquet has none of "
+                   "their columns): re-run it with the current model to fill this part.\n")
+    elif has_figure:
+        out.append("Distributions: [figures/kinematics.png](figures/kinematics.png).\n")
+
+    decided = [(name, bool(p)) for name, p in verdicts
+               if p is not None and not (isinstance(p, float) and math.isnan(p))]
+    failed = [name for name, p in decided if not p]
+    summary = f"**Fidelity summary**: {len(decided) - len(failed)} of {len(decided)} checks pass"
+    if failed:
+        summary += "; failing: " + ", ".join(failed)
+    if missing:
+        summary += f"; {len(missing)} not recorded by this study: " + ", ".join(missing)
+    out.append(summary + ".\n")
+    return out

@@ -1,7 +1,9 @@
 """Tests of the study report (agents.report, agents.figures, ``brake-env report``).
 
 One small study (N = 150, about 3 s) is reported through the CLI; its tables are checked against
-statistics computed here directly from trials.parquet, its figures for being real pictures.
+statistics computed here directly from trials.parquet, its figures for being real pictures.  The
+fidelity tables are checked on a synthetic trials frame whose fractions are worked out by hand,
+and the "not recorded" path on a tiny study stripped of the kinematic columns.
 """
 
 from __future__ import annotations
@@ -18,16 +20,22 @@ from matplotlib.image import imread
 from agents.baseline import run_study
 from agents.figures import risk_map_figure
 from agents.regression import fit
-from agents.report import paper_style, write_report
+from agents.report import (
+    KINEMATIC_VARIABLES,
+    fidelity_tables,
+    paper_style,
+    peak_time_table,
+    write_report,
+)
 from brake_env.cli import main
 from brake_env.risk import COEFFICIENT_NAMES, OUTPUTS, paper_risk_map
 
 N = 150
 
 FIGURES = ("peaks_vs_predictors.png", "risk_map_F_RF.png", "risk_map_F_CF.png",
-           "risk_map_F_AJ.png", "fit_quality.png")
+           "risk_map_F_AJ.png", "fit_quality.png", "kinematics.png")
 TABLES = ("acceptance.csv", "pre_impact.csv", "peak_forces.csv", "coefficients.csv",
-          "injury.csv", "peak_times.csv")
+          "injury.csv", "peak_times.csv", "fidelity.csv")
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +56,9 @@ def test_report_files(reported, capsys):
     text = (study / "report.md").read_text()
     for heading in ("# Random-activation baseline study", "## Acceptance",
                     "## Pre-impact variables", "## Peak crash forces", "## Coefficients",
-                    "## Injury references", "## When the peaks occur", "## Figures"):
+                    "## Injury references", "## When the peaks occur", "## Fidelity",
+                    "### Calibration targets", "### Peak times", "### Crash kinematics",
+                    "**Rebound check**", "**Fidelity summary**", "## Figures"):
         assert heading in text, heading
     # Every link in the report points at a file that exists.
     links = re.findall(r"\]\(([^)]+)\)", text)
@@ -158,3 +168,193 @@ def test_report_errors(tmp_path, capsys):
     assert err.startswith("brake-env: error:") and "study.json" in err
     with pytest.raises(ValueError):
         write_report(partial)
+
+
+# ---------------------------------------------------------------------------------------------
+# fidelity section
+# ---------------------------------------------------------------------------------------------
+
+# Eight accepted (and crashed) trials and two rejected ones with absurd values, which must not
+# count.  Z has sample mean 0 and sample SD 1, so m + s * Z has mean m and SD s exactly.
+_Z = np.array([-2.0, -1.0, -1.0, 0.0, 0.0, 1.0, 1.0, 2.0]) / math.sqrt(12.0 / 7.0)
+ACCEPTED = 8
+
+
+def _synthetic_trials() -> pd.DataFrame:
+    def acc(values, rejected=9e9):
+        return np.concatenate([np.asarray(values, dtype=float), [rejected, rejected]])
+
+    # Table 2 targets (mean, SD) and the (offset in target SDs, SD ratio) built in:
+    # pedal +0.25 / 1.10 pass; hip -0.60 / 1.00 fails (mean); knee 0 / 0.65 fails (SD);
+    # ankle +0.49 / 1.29 pass; heel 0 / 1.35 fails (SD).
+    built = {"pedal_force": (597, 202, 0.25, 1.10), "hip_angle": (82, 11, -0.60, 1.00),
+             "knee_angle": (-76, 12, 0.0, 0.65), "ankle_angle": (-22, 25, 0.49, 1.29),
+             "heel_distance": (0.132, 0.069, 0.0, 1.35)}
+    cols = {name: acc(m + k * s + r * s * _Z) for name, (m, s, k, r) in built.items()}
+    cols["hat_com_height"] = acc(np.full(ACCEPTED, 0.4))
+    # 2nd-98th percentile (linear interpolation, positions 0.14 and 6.86 of 0..7):
+    # 600 + 0.14 * 1400 = 796 N (<= 800) and 2000 + 0.86 * 1100 = 2946 N (< 3000): fails;
+    # min-max 600-3100 N spans 0.8-3 kN: passes.
+    cols["achilles_force"] = acc([600, 2000, 2000, 2000, 2000, 2000, 2000, 3100], rejected=1e4)
+    cols["accepted"] = np.r_[[True] * ACCEPTED, [False, False]]
+    cols["crashed"] = cols["accepted"].copy()
+    cols["unstable"] = np.zeros(ACCEPTED + 2, dtype=bool)
+    nan2 = [np.nan, np.nan]
+    peaks = {
+        # within 60 ms 4/8 (0.06 counts), within the 100 ms pulse 6/8 (0.10 counts), median 65 ms
+        "F_RF": [0.01, 0.02, 0.05, 0.06, 0.07, 0.10, 0.11, 0.14],
+        # late only in trial 0: within 60 ms 7/8
+        "F_CF": [0.13] + [0.03] * 7,
+        # late only in trial 1: within 60 ms 7/8
+        "F_AJ": [0.04, 0.12] + [0.04] * 6,
+        # all within 60 ms: meets the publication
+        "F_AT": [0.02] * 8,
+        "peak_dorsiflexion": [0.05] * 8,
+    }
+    for name, times in peaks.items():
+        cols[name] = np.r_[np.linspace(1000.0, 2000.0, ACCEPTED), nan2]
+        cols[f"t_{name}"] = np.r_[times, nan2]
+    kin = {
+        # <= 60 deg: 6 of 8 (60 counts) -> 75 %, fails; median 45, 5th pct 13.5, 95th 66.85
+        "peak_torso_pitch": [10, 20, 30, 40, 50, 60, 61, 70],
+        # 0.05-0.20 m: 7 of 8 -> 87.5 %, fails
+        "hip_excursion": [0.10] * 7 + [0.25],
+        "chest_excursion": [0.25] * 8,
+        "lap_belt_force": [8000.0] * 8,
+        # 5-13 kN, ends included: 8 of 8, passes
+        "shoulder_belt_force": [5000, 6000, 7000, 8000, 9000, 10000, 12000, 13000],
+        "trunk_thigh_force": [2000.0] * 8,
+        # <= 25 mm: 8 of 8, passes
+        "max_penetration": [0.001] * 7 + [0.024],
+    }
+    for name, values in kin.items():
+        cols[name] = np.r_[values, nan2]
+        cols[f"t_{name}"] = np.r_[[0.08] * ACCEPTED, nan2]
+    return pd.DataFrame(cols)
+
+
+def _flag(x):
+    """A pass/fail cell as a Python bool (pandas may hold it as numpy.bool_); anything else
+    (None, NaN, a number) fails the test."""
+    assert isinstance(x, bool | np.bool_), repr(x)
+    return bool(x)
+
+
+def test_fidelity_tables_by_hand():
+    trials = _synthetic_trials()
+    tables = fidelity_tables(trials)
+
+    cal = tables["calibration"].set_index("variable")
+    assert list(cal["n"]) == [ACCEPTED] * 5
+    expected = {"pedal_force": (0.25, 1.10, True), "hip_angle": (-0.60, 1.00, False),
+                "knee_angle": (0.0, 0.65, False), "ankle_angle": (0.49, 1.29, True),
+                "heel_distance": (0.0, 1.35, False)}
+    for name, (offset, ratio, passed) in expected.items():
+        assert cal.loc[name, "offset_sd"] == pytest.approx(offset, abs=1e-9), name
+        assert cal.loc[name, "sd_ratio"] == pytest.approx(ratio, rel=1e-9), name
+        assert _flag(cal.loc[name, "passed"]) is passed, name
+    assert _flag(cal.loc["hip_angle", "mean_ok"]) is False
+    assert _flag(cal.loc["hip_angle", "sd_ok"]) is True
+    assert _flag(cal.loc["knee_angle", "mean_ok"]) is True
+    assert _flag(cal.loc["knee_angle", "sd_ok"]) is False
+    assert cal.loc["pedal_force", "mean"] == pytest.approx(597 + 0.25 * 202)
+
+    ach = tables["achilles"].set_index("measure")
+    assert ach.loc["percentile_2_98", "low"] == pytest.approx(796.0)
+    assert ach.loc["percentile_2_98", "high"] == pytest.approx(2946.0)
+    assert _flag(ach.loc["percentile_2_98", "passed"]) is False
+    assert (ach.loc["min_max", "low"], ach.loc["min_max", "high"]) == (600.0, 3100.0)
+    assert _flag(ach.loc["min_max", "passed"]) is True
+
+    times = tables["peak_times"].set_index("variable")
+    assert list(times.index) == ["F_RF", "F_CF", "F_AJ", "F_AT"]
+    assert times.loc["F_RF", "within_60ms"] == pytest.approx(4 / 8)
+    assert times.loc["F_RF", "within_pulse"] == pytest.approx(6 / 8)
+    assert times.loc["F_RF", "after_pulse"] == pytest.approx(2 / 8)
+    assert times.loc["F_RF", "median_s"] == pytest.approx(0.065)
+    assert times.loc["F_CF", "within_60ms"] == pytest.approx(7 / 8)
+    assert times.loc["F_AJ", "after_pulse"] == pytest.approx(1 / 8)
+    assert [_flag(x) for x in times["meets_publication"]] == [False, False, False, True]
+    # The pulse duration is the one given, not a constant.
+    short = peak_time_table(trials, pulse_duration=0.05).set_index("variable")
+    assert short.loc["F_RF", "within_pulse"] == pytest.approx(3 / 8)
+
+    reb = tables["rebound"].set_index("variable")
+    assert reb.loc["F_CF", "fraction"] == pytest.approx(1 / 8)
+    assert reb.loc["F_AJ", "fraction"] == pytest.approx(1 / 8)
+    assert reb.loc["F_CF or F_AJ", "count"] == 2
+    assert reb.loc["F_CF or F_AJ", "fraction"] == pytest.approx(2 / 8)
+
+    checks = tables["kinematic_checks"].set_index("variable")
+    assert list(checks.index) == ["peak_torso_pitch", "hip_excursion", "shoulder_belt_force",
+                                  "max_penetration"]
+    assert list(checks["n"]) == [ACCEPTED] * 4
+    for name, fraction, passed in (("peak_torso_pitch", 6 / 8, False),
+                                   ("hip_excursion", 7 / 8, False),
+                                   ("shoulder_belt_force", 1.0, True),
+                                   ("max_penetration", 1.0, True)):
+        assert checks.loc[name, "fraction"] == pytest.approx(fraction), name
+        assert _flag(checks.loc[name, "passed"]) is passed, name
+
+    kin = tables["kinematics"].set_index("variable")
+    assert list(kin.index) == [v.column for v in KINEMATIC_VARIABLES]
+    assert kin.loc["peak_torso_pitch", "median"] == pytest.approx(45.0)
+    assert kin.loc["peak_torso_pitch", "p5"] == pytest.approx(13.5)
+    assert kin.loc["peak_torso_pitch", "p95"] == pytest.approx(66.85)
+    assert kin.loc["shoulder_belt_force", "median"] == pytest.approx(8.5)  # kN
+    assert kin.loc["max_penetration", "max"] == pytest.approx(24.0)  # mm
+
+
+def test_fidelity_section_in_report(reported):
+    study, trials = reported
+    text = (study / "report.md").read_text()
+    section = text[text.index("## Fidelity"):text.index("## Figures")]
+    assert "not recorded" not in section
+    assert "![kinematics.png](figures/kinematics.png)" in text
+    for row in ("| BF, brake pedal force (N) | 597 (202) |", "| F_RF |", "| F_AT |",
+                "<= 60 deg forward of vertical", "| 5-13 kN |", "| 0.05-0.20 m |",
+                "| <= 25 mm |", "spans at least 0.8-3 kN"):
+        assert row in section, row
+    saved = json.loads((study / "fidelity.json").read_text())
+    assert saved["pulse_duration_s"] == pytest.approx(0.1)
+    crashed = trials[trials["crashed"] & ~trials["unstable"]]
+    checks = {r["variable"]: r for r in saved["kinematic_checks"]}
+    pitch = crashed["peak_torso_pitch"]
+    assert checks["peak_torso_pitch"]["fraction"] == pytest.approx(float((pitch <= 60).mean()))
+    belt = crashed["shoulder_belt_force"]
+    assert checks["shoulder_belt_force"]["fraction"] == pytest.approx(
+        float(belt.between(5000, 13000).mean()))
+    times = {r["variable"]: r for r in saved["peak_times"]}
+    assert times["F_CF"]["after_pulse"] == pytest.approx(float((crashed["t_F_CF"] > 0.1).mean()))
+    accepted = trials[trials["accepted"]]
+    cal = {r["variable"]: r for r in saved["calibration"]}
+    assert cal["knee_angle"]["offset_sd"] == pytest.approx(
+        (accepted["knee_angle"].mean() + 76) / 12, rel=1e-9)
+    csv = pd.read_csv(study / "tables" / "fidelity.csv")
+    assert set(csv["section"]) == {"calibration", "achilles", "peak_times", "rebound",
+                                   "kinematic_checks", "kinematics"}
+
+
+def test_fidelity_section_of_an_old_study(tmp_path):
+    """A study from before the kinematic outputs (and without the pulse in study.json): the
+    report still writes, says "not recorded" and draws no kinematics figure."""
+    old = tmp_path / "old"
+    run_study(old, n=30, seed=2, chunk_size=30, progress=False)
+    trials = pd.read_parquet(old / "trials.parquet")
+    gone = ["achilles_force"] + [c for v in KINEMATIC_VARIABLES
+                                 for c in (v.column, f"t_{v.column}")]
+    trials.drop(columns=gone).to_parquet(old / "trials.parquet")
+    record = json.loads((old / "study.json").read_text())
+    del record["pulse"]
+    (old / "study.json").write_text(json.dumps(record))
+    text = write_report(old).read_text()
+    section = text[text.index("## Fidelity"):text.index("## Figures")]
+    assert section.count("not recorded") >= 1 + len(KINEMATIC_VARIABLES) + 4
+    assert "100 ms assumed" in section
+    assert "| F_CF |" in section  # the peak times are still there
+    assert not (old / "figures" / "kinematics.png").exists()
+    assert "kinematics.png" not in text
+    saved = json.loads((old / "fidelity.json").read_text())
+    assert saved["pulse_duration_recorded"] is False
+    assert all(r["recorded"] is False for r in saved["kinematic_checks"])
+    assert all(r["passed"] is None for r in saved["kinematic_checks"])
