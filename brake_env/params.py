@@ -141,8 +141,8 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_reference_deg: float = 90.0
-    """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
+    ankle_reference_deg: float = 86.3
+    """[calibrated; SPEC's switch gave 90] Angle (deg) added to the ankle angle in the length table of the
     ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
     measures from a foot in line with the shank (SPEC section 2's switch); 0 takes the table
     literally, which leaves both ankle muscles slack at every realistic posture."""
@@ -211,8 +211,10 @@ class ContactParams:
     """Posterior offset of the thigh elements from the thigh axis (m)."""
     thigh_stiffness: float = 657.12
     thigh_damping: float = 57.92
-    back_points: tuple[tuple[float, float], ...] = ((-0.09, 0.08), (-0.10, 0.40))
-    """[default] L5 and T4 points of the back in the HAT frame (m)."""
+    back_points: tuple[tuple[float, float], ...] = ((-0.169, 0.08), (-0.179, 0.40))
+    """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
+    4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
+    calibration (experiments/calibration) moved both 7.9 cm deeper."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
@@ -233,8 +235,9 @@ class ContactParams:
     trunk_thigh_stop_stiffness: float = 150000.0
     """Added stiffness (N/m, per point and thigh) beyond the stop depth."""
     friction: float = 1.0
-    friction_velocity: float = 0.05
-    """[default] Regularisation velocity v0 of the friction law (m/s)."""
+    friction_velocity: float = 0.106
+    """[default -> calibrated] Regularisation velocity v0 of the friction law (m/s); SPEC
+    section 4's default 0.05, calibrated (experiments/calibration) against Table 2."""
     velocity_smoothing: float = 1e-3
     """Velocity (m/s) below which |p_dot|^e of the foot damping is replaced by its tangent-matched
     odd polynomial; keeps the law Lipschitz (stiff integrators need it) while changing the force by
@@ -285,14 +288,16 @@ class CabinParams:
     bight to (-1.155, 0.759).
     """
 
-    seat_bight: tuple[float, float] = (-0.88, 0.17)
-    """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m)."""
+    seat_bight: tuple[float, float] = (-0.806, 0.214)
+    """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m).
+    SPEC section 5 has (-0.88, 0.17); calibrated (experiments/calibration) against Table 2."""
     seat_pan_angle_deg: float = math.degrees(math.atan2(_SEAT_PAN_RISE[1], _SEAT_PAN_RISE[0]))
     """Seat pan angle above horizontal, nose up (deg)."""
     seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
     """Seat pan length from the bight to the front edge (m)."""
-    seat_back_angle_deg: float = math.degrees(math.atan2(_SEAT_BACK_RISE[0], _SEAT_BACK_RISE[1]))
-    """Seat back recline from vertical (deg)."""
+    seat_back_angle_deg: float = 29.4
+    """[default -> calibrated] Seat back recline from vertical (deg); SPEC section 5's segment
+    gives 25.0."""
     seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
     """Seat back length from the bight upward (m)."""
     toepan_angle_deg: float = 45.0
@@ -303,6 +308,10 @@ class CabinParams:
     junction_margin: float = 0.05
     """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
     shared end point, so a point just beneath the concave corner still meets a surface."""
+    seat_back_extension: float = 0.25
+    """The seat back acts this far (m) below the bight along its own line: the seat is a solid
+    block there, so a back point that reclines past the bight meets it instead of passing
+    under the seat pan (only the back's contact points act against the seat back)."""
 
     @property
     def floorpan(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -631,6 +640,7 @@ def _validate(p: ModelParams) -> None:
         non_negative(f"belts.{attr}", getattr(be, attr))
     cab = p.cabin
     non_negative("cabin.junction_margin", cab.junction_margin)
+    non_negative("cabin.seat_back_extension", cab.seat_back_extension)
     for attr in ("seat_pan_length", "seat_back_length", "toepan_length", "floorpan_length"):
         positive(f"cabin.{attr}", getattr(cab, attr))
     for attr, low, high in (("seat_pan_angle_deg", -30.0, 45.0),

@@ -48,7 +48,10 @@ def surface_table(params: ModelParams) -> np.ndarray:
                        if j != k for end in pair)
 
         margin = params.cabin.junction_margin
+        end_margin = margin if shared((bx, by)) else 0.0
+        if k == SEAT_BACK:
+            end_margin = max(end_margin, params.cabin.seat_back_extension)
         table[k] = (ax, ay, tx, ty, length, -ty, tx, margin if shared((ax, ay)) else 0.0,
-                    margin if shared((bx, by)) else 0.0)
+                    end_margin)
     return table
 

@@ -87,9 +87,11 @@ def element_table(params: ModelParams) -> np.ndarray:
             along = -c.thigh_extent * b.thigh.length * k / (c.thigh_count - 1)
             rows.append((seg, -c.thigh_offset, along, LAW_LINEAR, c.thigh_stiffness,
                          c.thigh_damping, 0.0, 0.0, 0.0, 1 << SEAT_PAN, GROUP_OTHER))
+    # The back also meets the seat pan: a trunk that reclines or slides down lies on the seat,
+    # it does not pass under it.
     for x, y in c.back_points:
         rows.append((SEG_HAT, x, y, LAW_LINEAR, c.back_stiffness, c.back_damping, 0.0, 0.0, 0.0,
-                     1 << SEAT_BACK, GROUP_OTHER))
+                     (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER))
     return np.array(rows, dtype=np.float64)
 
 

@@ -31,6 +31,16 @@ PROBE_START = (-0.84, 0.17, 14.04, 25.03, 0.185, 90.0, 0.18)
 0.18 m/s (the probe of the physical-fidelity issue); the other values are SPEC's."""
 
 
+def _markdown_table(table) -> str:
+    if table.empty:
+        return "(not computed)"
+    head = "| parameter | " + " | ".join(table.columns) + " |"
+    rule = "| --- |" + " --- |" * len(table.columns)
+    rows = [f"| {name} | " + " | ".join(f"{v:.3g}" for v in row) + " |"
+            for name, row in table.iterrows()]
+    return "\n".join([head, rule, *rows])
+
+
 def write_report(out: Path, result: dict, table) -> None:
     s = result["statistics"]
     lines = ["# Calibration of the unpublished parameters (braking phase only)", "",
@@ -56,8 +66,7 @@ def write_report(out: Path, result: dict, table) -> None:
               f"{s['accepted_fraction']:.2f}.", "",
               "## Sensitivity (central differences at the calibrated values)", "",
               "d(statistic)/d(parameter), statistic units per parameter unit:", "",
-              table.to_markdown(floatfmt=".3g") if hasattr(table, "to_markdown") else
-              table.to_string()]
+              _markdown_table(table)]
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
