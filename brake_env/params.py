@@ -142,9 +142,9 @@ class MuscleParams:
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
     ankle_reference_deg: float = 86.3
-    """[calibrated; SPEC's switch gave 90] Angle (deg) added to the ankle angle in the length table of the
+    """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
     ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
-    measures from a foot in line with the shank (SPEC section 2's switch); 0 takes the table
+    (SPEC section 2's switch) measures from a foot in line with the shank; 0 takes the table
     literally, which leaves both ankle muscles slack at every realistic posture."""
     see_strain_at_max_force: float = 0.04
     fv_a: float = 0.25
