@@ -246,25 +246,46 @@ def test_sloped_toepan_contact():
 
 
 def test_surface_table_hand_values():
-    s = surface_table(ModelParams())
-    # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it
+    params = ModelParams()
+    cab = params.cabin
+    s = surface_table(params)
+    # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it (SPEC
+    # section 5's floorpan and 45 deg toepan, which the calibration leaves in place)
+    assert (cab.floorpan_length, cab.toepan_angle_deg, cab.toepan_length) == pytest.approx(
+        (0.60, 45.0, 0.3 * R2), rel=1e-15)
     assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05],
                                         abs=1e-15)
     assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
                                        0.05, 0.0], rel=1e-14, abs=1e-15)
-    # the seat bight joins seat pan (start) and seat back (end)
+    # the seat bight joins seat pan (start) and seat back (end); the seat back also acts
+    # seat_back_extension (0.25 m) below the bight, along its own line
+    assert cab.junction_margin == 0.05 and cab.seat_back_extension == 0.25
     assert (s[SEAT_PAN, 7], s[SEAT_PAN, 8], s[SEAT_BACK, 7], s[SEAT_BACK, 8]) == (
-        0.05, 0.0, 0.0, 0.05)
-    # seat pan (-0.88, 0.17) -> (-0.40, 0.29): 14 deg nose-up, normal up
+        0.05, 0.0, 0.0, 0.25)
+    # the seat pan from the (calibrated) bight, SPEC section 5's 14 deg nose-up and 0.495 m
+    # (the rise (0.48, 0.12) of SPEC's segment), normal up
+    bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
-    assert s[SEAT_PAN, :7] == pytest.approx([-0.88, 0.17, 0.48 / length, 0.12 / length,
+    assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
+    assert cab.seat_pan_angle_deg == pytest.approx(math.degrees(math.atan2(0.12, 0.48)),
+                                                   rel=1e-15)
+    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, 0.48 / length, 0.12 / length,
                                              length, -0.12 / length, 0.48 / length], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
-    # seat back: normal points forward (into the cabin), 25 deg from vertical
+    # seat back: top end rearward and up of the bight by its length at the (calibrated) recline
+    # from vertical, ending at the bight; the normal points forward (into the cabin) and up, at
+    # the recline angle above horizontal
+    recline = math.radians(cab.seat_back_angle_deg)
+    back_length = math.hypot(0.275, 0.589)                       # SPEC section 5's length
+    assert cab.seat_back_length == pytest.approx(back_length, rel=1e-15)
+    top = (bx - back_length * math.sin(recline), by + back_length * math.cos(recline))
+    assert s[SEAT_BACK, :2] == pytest.approx(top, rel=1e-13)
+    assert s[SEAT_BACK, 0] + s[SEAT_BACK, 4] * s[SEAT_BACK, 2] == pytest.approx(bx, rel=1e-13)
+    assert s[SEAT_BACK, 1] + s[SEAT_BACK, 4] * s[SEAT_BACK, 3] == pytest.approx(by, rel=1e-13)
     nx, ny = s[SEAT_BACK, 5], s[SEAT_BACK, 6]
     assert nx > 0.85 and ny > 0.0
-    assert math.degrees(math.atan2(ny, nx)) == pytest.approx(25.0, abs=0.1)
-    assert s[SEAT_BACK, 4] == pytest.approx(math.hypot(0.275, 0.589), rel=1e-13)
+    assert math.degrees(math.atan2(ny, nx)) == pytest.approx(cab.seat_back_angle_deg, abs=1e-12)
+    assert s[SEAT_BACK, 4] == pytest.approx(back_length, rel=1e-13)
 
 
 def test_no_gap_in_the_floor_toepan_corner():
@@ -398,7 +419,10 @@ def test_element_layout():
         assert np.all(rows[:, EL_SURFACES] == 1 << SEAT_PAN)
     hat = el[seg == SEG_HAT]
     assert len(hat) == 2
-    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.10, 0.40), (-0.09, 0.08)]
+    # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
+    # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
+    # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it)
+    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.179, 0.40), (-0.169, 0.08)]
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
-    assert np.all(hat[:, EL_SURFACES] == 1 << SEAT_BACK)
+    assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)

@@ -24,11 +24,15 @@ from brake_env.simulator.derivative import (
     D_F_RF,
     D_JOINT_X,
     D_JOINT_Y,
+    D_LAP,
     D_MUSCLE,
+    D_PENETRATION,
     D_REAR_X,
     D_REAR_Y,
     D_SHANK_UX,
     D_SHANK_UY,
+    D_SHOULDER,
+    D_TRUNK_THIGH,
 )
 from brake_env.simulator.integrator import PEAK_NAMES
 
@@ -142,12 +146,21 @@ def test_posture_not_braking_is_worse_than_braking():
 
 def test_posture_penalises_heel_distance_and_overbraking():
     """The posture and braking penalties written out (SPEC section 7 limits, BrakePosture-v0
-    docstring): -5 (1 + e) per violated criterion, e = (HD - 0.30 m) / 0.05 m or
-    (BF - 1200 N) / BW; braking -10 max(0, 400 N - BF) / BW."""
+    docstring): -5 (1 + e) per violated criterion, e = distance outside 0-0.30 m / 0.05 m for
+    HD or (BF - 1200 N) / BW; braking -10 max(0, 400 N - BF) / BW."""
     bw = 76.6 * 9.81
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)
-    _, _, _, _, info = env.step(to_action(np.array([0, 0, 0, 1, 0, 0])))   # heel off (HD 0.33)
+    # the vasti alone push the foot up the toepan until the heel rests on it (HD about -6 mm)
+    _, _, _, _, info = env.step(to_action(np.array([0, 0, 0, 0.6, 0, 0])))
+    hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
+    assert info["pre_impact_rejection_reasons"] == ("heel_distance",)
+    assert hd < 0.0 and 400.0 < bf <= 1200.0
+    assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (0.0 - hd) / 0.05), rel=1e-12)
+    assert info["reward_braking"] == 0.0
+    # the rectus femoris (with a touch of vasti) lifts the leg off the pedal: HD about 0.32 m
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(to_action(np.array([0, 0, 1, 0.05, 0, 0])))
     hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
     assert info["pre_impact_rejection_reasons"] == ("heel_distance",)
     assert hd > 0.30 and bf <= 1200.0
@@ -155,7 +168,7 @@ def test_posture_penalises_heel_distance_and_overbraking():
     assert info["reward_braking"] == pytest.approx(-10.0 * max(0.0, 400.0 - bf) / bw,
                                                    rel=1e-12)
     env.reset(seed=0)
-    _, _, _, _, info = env.step(to_action(np.ones(6)))                      # BF 1887 N
+    _, _, _, _, info = env.step(to_action(np.ones(6)))                      # BF 1740 N
     hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
     assert info["pre_impact_rejection_reasons"] == ("pedal_force",)
     assert bf > 1200.0 and 0.0 <= hd <= 0.30
@@ -479,6 +492,59 @@ def crash_outputs_by_hand(state: np.ndarray, diag: np.ndarray) -> np.ndarray:
         state[:, 5] * 180.0 / np.pi])
 
 
+def hat_point(state: np.ndarray, local: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """World position and velocity (n, 2) of a point fixed in the HAT frame (SPEC section 0:
+    HAT origin at the hip (q0, q1), absolute angle q2, counter-clockwise)."""
+    th, w = state[:, 2], state[:, 11]
+    c, s = np.cos(th), np.sin(th)
+    r = np.column_stack([c * local[0] - s * local[1], s * local[0] + c * local[1]])
+    vel = state[:, 9:11] + w[:, None] * np.column_stack([-r[:, 1], r[:, 0]])
+    return state[:, 0:2] + r, vel
+
+
+def restraint_forces_by_hand(state: np.ndarray, belt_rest: np.ndarray,
+                             params: ModelParams) -> np.ndarray:
+    """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
+    4 and 10 written out: a belt is tension-only, T = k (L - L0) + c dL/dt while L > L0 with
+    k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped at T >= 0; each trunk point
+    presses on the upper surface of each thigh (offset anterior of the thigh axis, within the
+    range along it from the hip, at most 3 offsets deep) with max(0, k p + c p_dot), stiffened
+    beyond the stop depth."""
+    b, c = params.belts, params.contacts
+    out = np.zeros((len(state), 3))
+    for col, (anchor, point, strain, rest) in enumerate((
+            (b.lap_anchor, b.lap_point, b.lap_strain_at_reference, belt_rest[0]),
+            (b.shoulder_anchor, b.shoulder_point, b.shoulder_strain_at_reference,
+             belt_rest[1]))):
+        pos, vel = hat_point(state, point)
+        d = np.asarray(anchor) - pos
+        length = np.hypot(d[:, 0], d[:, 1])
+        k = b.reference_force / (strain * rest)
+        damping = 2.0 * b.damping_ratio * math.sqrt(k * params.body.hat.mass)
+        rate = -np.sum(d * vel, axis=1) / length                   # dL/dt
+        tension = k * (length - rest) + damping * rate
+        out[:, col] = np.where((length > rest) & (tension > 0.0), tension, 0.0)
+    offset = c.trunk_thigh_offset
+    for local in c.trunk_points:
+        pos, vel = hat_point(state, local)
+        for hip_coord in (3, 6):
+            phi = state[:, 2] + state[:, hip_coord]
+            w = state[:, 11] + state[:, 9 + hip_coord]
+            n = np.column_stack([np.cos(phi), np.sin(phi)])        # thigh frame +x, anterior
+            d = pos - state[:, 0:2]                                 # from the hip
+            along = -(-n[:, 1] * d[:, 0] + n[:, 0] * d[:, 1])       # toward the knee
+            p = offset - np.sum(n * d, axis=1)
+            thigh_vel = state[:, 9:11] + w[:, None] * np.column_stack([-d[:, 1], d[:, 0]])
+            p_dot = -np.sum((vel - thigh_vel) * n, axis=1)
+            excess = np.maximum(p - c.trunk_thigh_stop_depth, 0.0)
+            force = (c.trunk_thigh_stiffness * p + c.trunk_thigh_damping * p_dot
+                     + c.trunk_thigh_stop_stiffness * excess * (1.0 + (excess / 0.02) ** 2))
+            on = ((p > 0.0) & (p <= 3.0 * offset) & (along >= c.trunk_thigh_range[0])
+                  & (along <= c.trunk_thigh_range[1]) & (force > 0.0))
+            out[:, 2] += np.where(on, force, 0.0)
+    return out
+
+
 def test_crash_running_peaks_bound_the_recorded_crash_states():
     """The running peaks of BrakeCrash-v0 against the crash states the kernel records.
 
@@ -502,8 +568,11 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
     env = gym.make("BrakeCrash-v0", render_mode="rgb_array_list",
                    render_crash_substeps=25).unwrapped
     env.reset(seed=2, options={"time_to_impact": 0.3})
-    recorded_max = np.full(5, -np.inf)
-    previous = np.full(5, -np.inf)
+    params = env.params
+    n_peaks = len(PEAK_NAMES)
+    assert PEAK_NAMES[:5] == ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion")
+    recorded_max = np.full(n_peaks, -np.inf)
+    previous = np.full(n_peaks, -np.inf)
     crash_states = 0
     while True:
         _, _, term, _, info = env.step(to_action(BRAKE))
@@ -523,9 +592,22 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
         if crash.any():
             state = rows.record_state[0, :n][crash]
             diag = rows.record_diagnostics[0, :n][crash]
-            by_hand = crash_outputs_by_hand(state, diag)
-            np.testing.assert_allclose(by_hand[:, :4], diag[:, [D_F_RF, D_F_AT, D_F_CF, D_F_AJ]],
+            forces = crash_outputs_by_hand(state, diag)
+            np.testing.assert_allclose(forces[:, :4], diag[:, [D_F_RF, D_F_AT, D_F_CF, D_F_AJ]],
                                        rtol=1e-12, atol=1e-9)
+            # the kinematic checks: torso pitch forward of vertical (deg), forward excursions of
+            # the hip and of the shoulder belt's chest point since the impact state (m)
+            impact = rows.impact_state[0][None, :]
+            chest = hat_point(state, params.belts.shoulder_point)[0][:, 0]
+            chest_at_impact = hat_point(impact, params.belts.shoulder_point)[0][0, 0]
+            restraints = restraint_forces_by_hand(state, rows.belt_rest[0], params)
+            np.testing.assert_allclose(restraints, diag[:, [D_LAP, D_SHOULDER, D_TRUNK_THIGH]],
+                                       rtol=1e-9, atol=1e-6)
+            by_hand = np.column_stack([
+                forces, -np.degrees(state[:, 2]), state[:, 0] - impact[0, 0],
+                chest - chest_at_impact, restraints,
+                diag[:, D_PENETRATION]])      # deepest element, checked by test_seated/contacts
+            assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))
             crash_states += len(by_hand)
@@ -534,11 +616,16 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
     assert crash_states > 200                  # 0.15 s of crash, a state every ~0.5 ms
     s = info["summary"]
     final = np.array([s[name] for name in PEAK_NAMES])
+    print("\n" + ", ".join(f"{name} {f:.4g} (recorded {r:.4g})"
+                           for name, f, r in zip(PEAK_NAMES, final, recorded_max, strict=True)))
     assert np.array_equal(final, previous)
     assert np.all(final >= recorded_max - 1e-9)
-    np.testing.assert_allclose(final[:4], recorded_max[:4], rtol=0.02)
-    assert final[4] == pytest.approx(recorded_max[4], abs=0.2)          # deg
+    forces = [0, 1, 2, 3, 8, 9, 10]            # F_RF, F_AT, F_CF, F_AJ, belts, trunk-thigh
+    np.testing.assert_allclose(final[forces], recorded_max[forces], rtol=0.02)
+    np.testing.assert_allclose(final[[4, 5]], recorded_max[[4, 5]], atol=0.2)        # deg
+    np.testing.assert_allclose(final[[6, 7, 11]], recorded_max[[6, 7, 11]], atol=1e-3)  # m
     assert final[2] > 1000.0 and final[3] > 1000.0
+    assert final[8] > 1000.0 and final[9] > 1000.0       # the belts hold the torso
     for name in PEAK_NAMES:
         assert 0.0 <= s[f"t_{name}"] <= 0.15 + 1e-9
 

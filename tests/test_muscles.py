@@ -435,24 +435,36 @@ def test_activation_rate_hand_values(tables, u, a, expected, slope):
 # Musculotendon length
 
 
-def test_musculotendon_length_hand_values(tables):
-    table, const = tables
+@pytest.mark.parametrize("reference_deg", [None, 90.0])
+def test_musculotendon_length_hand_values(reference_deg):
+    """Table 1 written out, L_MT = L_muscle - sum d phi with the ankle angle measured from the
+    ankle reference: the calibrated default (86.3 deg, SPEC section 10) and SPEC section 2's
+    +90 deg (a foot in line with the shank)."""
+    params = ModelParams()
+    if reference_deg is None:
+        assert params.muscles.ankle_reference_deg == 86.3
+        reference = math.radians(86.3)
+    else:
+        params = params.replace(muscles={"ankle_reference_deg": reference_deg})
+        reference = math.pi / 2
+    table, const = muscle_table(params)
     hip, knee, ankle = 0.3, -0.5, 0.2
-    half_pi = math.pi / 2
     expected = {
         "glutei": 0.271 + 0.062 * 0.3,
         "hamstrings": 0.383 + 0.072 * 0.3 + 0.034 * (-0.5),
         "rectus_femoris": 0.474 - 0.034 * 0.3 - 0.050 * (-0.5),
         "vasti": 0.271 - 0.042 * (-0.5),
-        "gastrocnemius": 0.404 + 0.020 * (-0.5) + 0.053 * (0.2 + half_pi),
-        "soleus": 0.201 + 0.053 * (0.2 + half_pi),
+        "gastrocnemius": 0.404 + 0.020 * (-0.5) + 0.053 * (0.2 + reference),
+        "soleus": 0.201 + 0.053 * (0.2 + reference),
     }
     for i, name in enumerate(MUSCLE_NAMES):
         got = musculotendon_length(i, hip, knee, ankle, table, const)
         assert got == pytest.approx(expected[name], rel=1e-14), name
-    # neutral posture: soleus 0.201 + 0.053 pi/2 = 0.28425, longer than its slack length 0.245
-    assert musculotendon_length(SOLEUS, 0.0, 0.0, 0.0, table, const) == pytest.approx(
-        0.201 + 0.053 * half_pi, rel=1e-14)
+    # neutral posture: soleus 0.201 + 0.053 reference (0.28425 at pi/2, 0.28083 at 86.3 deg),
+    # longer than its slack length 0.245
+    neutral = musculotendon_length(SOLEUS, 0.0, 0.0, 0.0, table, const)
+    assert neutral == pytest.approx(0.201 + 0.053 * reference, rel=1e-14)
+    assert neutral > 0.245
 
 
 def test_without_ankle_offset_ankle_muscles_are_slack_at_neutral(seated_q):

@@ -348,7 +348,9 @@ def test_muscle_defaults_match_spec_table_1():
     assert (m.fv_a, m.fv_gmax, m.max_velocity, m.damping) == (0.25, 1.5, 10.0, 0.001)
     assert (m.activation_time, m.deactivation_time, m.min_stimulation) == (0.010, 0.040, 0.005)
     assert m.see_strain_at_max_force == 0.04
-    assert m.ankle_reference_deg == 90.0 and m.activation_dynamics is True
+    # [default -> calibrated] SPEC section 2's +90 deg switch became an angle, calibrated
+    # against Table 2 (SPEC section 10)
+    assert m.ankle_reference_deg == 86.3 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -361,17 +363,39 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
                                                                   0.3896)
     assert (c.thigh_count, c.thigh_extent, c.thigh_offset) == (30, 0.85, 0.07)
     assert (c.thigh_stiffness, c.thigh_damping) == (657.12, 57.92)
-    assert c.back_points == ((-0.09, 0.08), (-0.10, 0.40))
+    # [default -> calibrated] back-contact depth and friction v0 (SPEC section 10; SPEC section
+    # 4 had (-0.09, 0.08), (-0.10, 0.40) and 0.05 m/s); the published stiffness, damping and
+    # friction coefficient stay
+    assert c.back_points == ((-0.169, 0.08), (-0.179, 0.40))
     assert (c.back_stiffness, c.back_damping) == (19715.0, 1737.5)
-    assert (c.friction, c.friction_velocity) == (1.0, 0.05)
+    assert (c.friction, c.friction_velocity) == (1.0, 0.106)
     b = p.belts
     assert (b.lap_anchor, b.shoulder_anchor) == ((-0.95, 0.10), (-1.10, 0.95))
     assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.11, 0.30))
     assert (b.lap_strain_at_reference, b.shoulder_strain_at_reference) == (0.15, 1.00)
     assert b.reference_force == 11120.0 and b.slack == 0.0
+    # [default changed] webbing damping while taut (SPEC section 10); the stiffness stays the
+    # publication's (derived from the elongations, no override)
+    assert b.damping_ratio == 0.3 and (b.lap_stiffness, b.shoulder_stiffness) == (0.0, 0.0)
+    lossless = p.with_restraints("hardin2004").belts
+    assert lossless.damping_ratio == 0.0 and (lossless.lap_stiffness,
+                                              lossless.shoulder_stiffness) == (0.0, 0.0)
+    assert (lossless.lap_strain_at_reference, lossless.shoulder_strain_at_reference,
+            lossless.reference_force) == (0.15, 1.00, 11120.0)
+    # [default -> calibrated] cabin placement and recline (SPEC section 10): SPEC section 5 has
+    # the bight at (-0.88, 0.17) and the seat back 25 deg from vertical
+    cab = p.cabin
+    assert cab.seat_bight == (-0.806, 0.214) and cab.seat_back_angle_deg == 29.4
+    assert (cab.seat_pan_angle_deg, cab.seat_pan_length) == pytest.approx(
+        (math.degrees(math.atan2(0.12, 0.48)), math.hypot(0.48, 0.12)), rel=1e-15)
+    assert cab.seat_back_length == pytest.approx(math.hypot(0.275, 0.589), rel=1e-15)
+    assert (cab.toepan_angle_deg, cab.floorpan_length) == (45.0, 0.60)
+    assert cab.toepan_length == pytest.approx(0.30 * math.sqrt(2.0), rel=1e-15)
+    assert (cab.junction_margin, cab.seat_back_extension) == (0.05, 0.25)
     # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat;
     # with SPEC's seat bight the numbers reproduce SPEC's points)
-    cab = CabinParams(seat_bight=(-0.88, 0.17))
+    spec_recline = math.degrees(math.atan2(0.275, 0.589))
+    cab = CabinParams(seat_bight=(-0.88, 0.17), seat_back_angle_deg=spec_recline)
     assert np.allclose(cab.floorpan, ((-0.60, 0.0), (0.0, 0.0)), atol=1e-12)
     assert np.allclose(cab.toepan, ((0.0, 0.0), (0.30, 0.30)), atol=1e-12)
     assert np.allclose(cab.seat_pan, ((-0.88, 0.17), (-0.40, 0.29)), atol=1e-12)

@@ -1,10 +1,13 @@
-"""The relaxed seated phase (brake_env.simulator.seated) against SPEC sections 4, 5 and 7.
+"""The relaxed seated phase (brake_env.simulator.seated) against SPEC sections 4, 5, 7 and 10.
 
 After 2 s at the stimulation floor the driver must sit still and physically: nothing passes
 through a surface, the external forces carry the body weight, the back rests on the seat back,
 both feet on the floorpan/toepan, the hip on the seat.  Positions are recomputed here with an
 independent forward kinematics written from SPEC sections 0-1, and the contact forces with the
-SPEC laws, so the checks do not rest on the code under test.
+SPEC laws, so the checks do not rest on the code under test.  The cabin is calibrated (SPEC
+section 10): its surfaces are computed here from the cabin's numbers (bight, angles, lengths),
+and the back points' depth and the friction v0 are taken from the defaults; the published laws
+(Table 1, contact coefficients, friction 1.0) are written out.
 """
 
 from __future__ import annotations
@@ -27,13 +30,46 @@ H = 1.75
 L_HAT, L_THIGH, L_SHANK = 0.28 * H, 0.245 * H, 0.246 * H
 HEEL, TOE, PLANTAR = (-0.0583, -0.0683), (0.1577, -0.0683), -0.0683
 
-# SPEC section 5 surfaces, start -> end with the outward normal to the left (into the cabin)
-SURFACES = {
-    "floorpan": ((-0.60, 0.0), (0.0, 0.0)),
-    "toepan": ((0.0, 0.0), (0.30, 0.30)),
-    "seat_pan": ((-0.88, 0.17), (-0.40, 0.29)),
-    "seat_back": ((-1.155, 0.759), (-0.88, 0.17)),
-}
+
+def cabin_surfaces(cabin):
+    """The four surfaces from the cabin's own numbers (seat bight, angles, lengths; SPEC sections
+    5 and 10), start -> end with the outward normal to the left (into the cabin), written here
+    with our own trigonometry rather than taken from ``CabinParams``' derived segments."""
+    bx, by = cabin.seat_bight
+    pan = math.radians(cabin.seat_pan_angle_deg)
+    back = math.radians(cabin.seat_back_angle_deg)      # recline from vertical
+    toe = math.radians(cabin.toepan_angle_deg)
+    return {
+        "floorpan": ((-cabin.floorpan_length, 0.0), (0.0, 0.0)),
+        "toepan": ((0.0, 0.0), (cabin.toepan_length * math.cos(toe),
+                                cabin.toepan_length * math.sin(toe))),
+        "seat_pan": ((bx, by), (bx + cabin.seat_pan_length * math.cos(pan),
+                                by + cabin.seat_pan_length * math.sin(pan))),
+        # from the top down to the bight, so the normal points forward
+        "seat_back": ((bx - cabin.seat_back_length * math.sin(back),
+                       by + cabin.seat_back_length * math.cos(back)), (bx, by)),
+    }
+
+
+def cabin_extents(cabin):
+    """How far (m) each surface acts past its (start, end): ends shared with another surface
+    act ``junction_margin`` past them (floorpan/toepan corner, seat bight), and the seat back
+    acts ``seat_back_extension`` below the bight (the seat is a solid block there)."""
+    m = cabin.junction_margin
+    return {"floorpan": (0.0, m), "toepan": (m, 0.0), "seat_pan": (m, 0.0),
+            "seat_back": (0.0, max(m, cabin.seat_back_extension))}
+
+
+CABIN = ModelParams().cabin
+SURFACES = cabin_surfaces(CABIN)
+EXTENTS = cabin_extents(CABIN)
+CONTACTS = ModelParams().contacts
+BACK_POINTS = CONTACTS.back_points
+FRICTION = 1.0                                  # published (SPEC section 4)
+FRICTION_V0 = CONTACTS.friction_velocity        # calibrated (SPEC section 10)
+# SPEC section 5's bight (-0.88, 0.17) and nominal hip (-0.73, 0.29): the nominal hip sits
+# (0.15, 0.12) m from the bight, which moves with the calibrated seat
+NOMINAL_HIP = (CABIN.seat_bight[0] + 0.15, CABIN.seat_bight[1] + 0.12)
 FOOT_SURFACES = ("floorpan", "toepan")
 
 
@@ -100,11 +136,13 @@ def surface_frame(name):
 
 
 def penetration(point, name):
-    """(penetration, inside-extent) of a point against a surface."""
+    """(penetration, inside-extent) of a point against a surface; the extent includes the
+    margins by which the surface acts past its ends (:func:`cabin_extents`)."""
     a, t, n, length = surface_frame(name)
     d = point - a
     along = d @ t
-    return -(d @ n), 0.0 <= along <= length
+    before, after = EXTENTS[name]
+    return -(d @ n), -before <= along <= length + after
 
 
 def contact_elements():
@@ -119,8 +157,10 @@ def contact_elements():
     for seg in (1, 4):
         for k in range(30):
             out.append((seg, -0.07, -0.85 * L_THIGH * k / 29, "thigh", ("seat_pan",)))
-    for lx, ly in ((-0.09, 0.08), (-0.10, 0.40)):
-        out.append((0, lx, ly, "back", ("seat_back",)))
+    # L5 and T4 (calibrated depth) against the seat back, and against the seat pan, so a
+    # reclining trunk lies on the seat (SPEC section 10)
+    for lx, ly in BACK_POINTS:
+        out.append((0, lx, ly, "back", ("seat_back", "seat_pan")))
     return out
 
 
@@ -165,7 +205,7 @@ def external_forces(y):
             _, t, n, _ = surface_frame(name)
             fn = normal_law(law, p, -(vel @ n))
             vt = vel @ t
-            ft = -1.0 * fn * vt / math.sqrt(vt**2 + 0.05**2)
+            ft = -FRICTION * fn * vt / math.sqrt(vt**2 + FRICTION_V0**2)
             totals[name] += fn * n + ft * t
             if seg in per_foot:
                 per_foot[seg] += fn
@@ -195,6 +235,16 @@ def test_independent_kinematics_agree_with_segment_points(seated):
         assert pts[f"heel_{side}"] == pytest.approx(world(y[:9], base + 2, *HEEL), abs=1e-12)
         assert pts[f"toe_{side}"] == pytest.approx(world(y[:9], base + 2, *TOE), abs=1e-12)
     assert pts["shoulder"] == pytest.approx(world(y[:9], 0, 0.0, L_HAT), abs=1e-12)
+
+
+def test_independent_cabin_agrees_with_the_surface_table():
+    from brake_env.model.cabin import SURFACE_NAMES, surface_table
+
+    table = surface_table(ModelParams())
+    for k, name in enumerate(SURFACE_NAMES):
+        a, t, n, length = surface_frame(name)
+        assert table[k, :9] == pytest.approx([*a, *t, length, *n, *EXTENTS[name]], rel=1e-12,
+                                             abs=1e-15), name
 
 
 def test_seated_posture_report(seated):
@@ -258,8 +308,9 @@ def test_joints_above_the_floor_and_hip_on_the_seat(seated):
     assert inside, msg  # the hip is over the seat pan
     assert -0.12 < p_pan < 0.0, msg  # ... above it, by less than 12 cm
     assert penetration(hip, "seat_back")[0] < 0.0, msg  # in front of the seat back
-    # near the nominal hip of a seated driver (SPEC section 5: near (-0.73, 0.29))
-    assert math.hypot(hip[0] + 0.73, hip[1] - 0.29) < 0.15, msg
+    # near the nominal hip of a seated driver (SPEC section 5: near (-0.73, 0.29), i.e.
+    # (0.15, 0.12) m from SPEC's bight; the calibrated seat carries it along)
+    assert math.hypot(hip[0] - NOMINAL_HIP[0], hip[1] - NOMINAL_HIP[1]) < 0.15, msg
 
 
 def test_external_forces_balance_body_weight(seated):
@@ -299,7 +350,7 @@ def test_back_on_the_seat_back_and_feet_on_the_floor(seated):
     _, y, _ = seated
     totals, per_foot, pens = external_forces(y)
     msg = describe(y)
-    back = [p for seg, law, name, p in pens if law == "back"]
+    back = [p for seg, law, name, p in pens if law == "back" and name == "seat_back"]
     assert len(back) == 2
     assert max(back) > 0.0, (back, msg)          # the back rests on the seat back
     assert totals["seat_back"] @ surface_frame("seat_back")[2] > 10.0, (totals, msg)
@@ -309,6 +360,73 @@ def test_back_on_the_seat_back_and_feet_on_the_floor(seated):
         assert per_foot[seg] > 2.0, (seg, per_foot, msg)
     thighs = [p for seg, law, name, p in pens if law == "thigh"]
     assert sum(p > 0 for p in thighs) > 30, msg  # thighs on the seat pan
+
+
+def gap(point, surface):
+    """Distance (m) of a point in front of a surface (negative: penetrating), or None when the
+    point is beyond the surface's extent."""
+    p, inside = penetration(point, surface)
+    return -p if inside else None
+
+
+def test_settled_posture_touches_every_surface_as_intended(seated):
+    """Each intended contact of the relaxed posture, landmark by landmark: L5 and T4 on the seat
+    back, the thighs on the seat pan, both heels on the floorpan, both toes on the toepan, each
+    touching (gap <= 5 mm) and none sunk in (back and foot elements <= 25 mm; SPEC section 5:
+    thighs on the pan, back on the seat back, both feet on floor/toepan, nothing through)."""
+    _, y, _ = seated
+    q = y[:9]
+    msg = describe(y)
+    touch, sunk = 0.005, 0.025
+    gaps = {}
+    for k, (lx, ly) in enumerate(BACK_POINTS):
+        gaps[f"back_{k}/seat_back"] = gap(world(q, 0, lx, ly), "seat_back")
+    for side, seg in (("r", 3), ("l", 6)):
+        gaps[f"heel_{side}/floorpan"] = gap(world(q, seg, *HEEL), "floorpan")
+        gaps[f"toe_{side}/toepan"] = gap(world(q, seg, *TOE), "toepan")
+    report = ", ".join(f"{name} {1e3 * g:.1f} mm" if g is not None else f"{name} off the extent"
+                       for name, g in gaps.items())
+    print(f"\ngaps (negative = penetrating): {report}; {msg}")
+    for name, g in gaps.items():
+        assert g is not None and -sunk <= g <= touch, (name, g, report, msg)
+    # no back or foot element sunk into any surface by more than 25 mm
+    _, _, pens = external_forces(y)
+    for seg, law, name, p in pens:
+        if law in ("back", "foot"):
+            assert p <= sunk, (seg, law, name, p, msg)
+    # the thighs on the seat pan: the hip-end elements of each thigh press into it, and so does
+    # most of each thigh (the knee end may lift off near the pan's front edge)
+    for seg in (1, 4):
+        thigh = [p for s, law, name, p in pens if s == seg and law == "thigh"]
+        assert len(thigh) == 30
+        assert thigh[0] > 0.0, (seg, thigh[0], msg)
+        assert sum(p > 0.0 for p in thigh) >= 15, (seg, np.round(thigh, 4), msg)
+
+
+def test_max_penetration_diagnostic_is_the_deepest_element(seated):
+    """``max_penetration`` (the crash's penetration check) is the deepest element in any surface
+    it acts against, within the surface's extent: here the thighs' hip ends in the seat pan."""
+    from brake_env.simulator.derivative import D_PENETRATION, evaluate
+
+    params, y, _ = seated
+    _, diag, ok = evaluate(y, np.full(6, 0.005), params)
+    assert ok
+    _, _, pens = external_forces(y)
+    deepest = max(pens, key=lambda row: row[3])
+    assert diag[D_PENETRATION] == pytest.approx(deepest[3], abs=1e-9), deepest
+    assert deepest[1] == "thigh" and deepest[2] == "seat_pan", deepest
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "at rest the thighs' hip-end elements sink 45.7 mm into the seat pan (SPEC section 4's "
+    "657.12 N/m per element carries about 720 N over 40 of 60 elements, the thighs pitched "
+    "about 11 deg to the pan), so no element stays within 25 mm, and max_penetration (the "
+    "report's <= 25 mm check) fails before the crash"))
+def test_no_element_deeper_than_25_mm_including_the_thighs(seated):
+    _, y, _ = seated
+    _, _, pens = external_forces(y)
+    deepest = max(pens, key=lambda row: row[3])
+    assert deepest[3] <= 0.025, (deepest, describe(y))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,8 +10,9 @@ from scipy.integrate import solve_ivp
 
 import brake_env
 from brake_env.model.body import mechanical_energy
+from brake_env.model.cabin import SURF_AX, SURF_AY
 from brake_env.params import ModelParams
-from brake_env.simulator.derivative import N_STATE, compile_model, evaluate
+from brake_env.simulator.derivative import D_EXT_X, D_EXT_Y, N_STATE, compile_model, evaluate
 from brake_env.simulator.protocol import belt_rest_lengths
 from brake_env.simulator.seated import initial_state
 from brake_env.simulator.trial import simulate_trial, simulate_trials, trial_setup
@@ -23,21 +24,35 @@ PEAKS = ("F_RF", "F_AT", "F_CF", "F_AJ")
 
 
 def conservative_params() -> ModelParams:
-    """No dissipation and no external loads but gravity: cabin far away (no contacts), belts
-    unlocked, passive moments and damping off, muscles too weak to matter."""
-    far = {name: ((-100.0, -50.0), (-99.0, -50.0)) for name in
-           ("floorpan", "toepan", "seat_pan", "seat_back")}
-    return ModelParams().replace(cabin=far, passive={"elastic": False, "joint_damping": 0.0},
-                                 muscles={"max_force": (1e-9,) * 6})
+    """No dissipation and no external loads but gravity: belts unlocked (and lossless, the
+    ``hardin2004`` restraints, which have no trunk-thigh contact either), passive moments and
+    damping off, muscles too weak to matter.  The cabin is moved away by
+    :func:`conservative_model`."""
+    return ModelParams().with_restraints("hardin2004").replace(
+        passive={"elastic": False, "joint_damping": 0.0}, muscles={"max_force": (1e-9,) * 6})
+
+
+def conservative_model(params: ModelParams):
+    """The compiled model with every cabin surface moved 100 m rearward and 50 m down (no
+    contacts): the floorpan/toepan junction is the vehicle frame's origin, so the cabin's
+    parameters cannot move those two away, and the seated start stands on them."""
+    model = compile_model(params)
+    assert model.trunk_points.shape[0] == 0          # no trunk-thigh contact
+    surfaces = model.surfaces.copy()
+    surfaces[:, SURF_AX] -= 100.0
+    surfaces[:, SURF_AY] -= 50.0
+    return model._replace(surfaces=surfaces)
 
 
 def test_energy_conserved_by_full_state_derivative():
     params = conservative_params()
-    model = compile_model(params)
+    model = conservative_model(params)
     y0 = initial_state(ModelParams())
     rng = np.random.default_rng(3)
     y0[9:18] = rng.uniform(-2.0, 2.0, 9)
     u = np.full(6, 0.005)
+    _, diag, _ = evaluate(y0, u, params, model=model)
+    assert diag[D_EXT_X] == 0.0 and diag[D_EXT_Y] == 0.0     # the seated start touches nothing
 
     def rhs(_t, y):
         ydot, _, ok = evaluate(y, u, params, model=model)
