@@ -140,7 +140,7 @@ class KinematicVariable(NamedTuple):
 
 KINEMATIC_VARIABLES = (
     KinematicVariable(
-        "peak_torso_pitch", "peak torso (HAT) pitch, forward of vertical", "deg", 1.0,
+        "torso_pitch", "peak torso (HAT) pitch, forward of vertical", "deg", 1.0,
         "torso rotation of a few tens of degrees (about 25-45 deg from the initial recline), "
         "never a fold onto the thighs; check model 31-39 deg forward of vertical",
         None, (-math.inf, 60.0), "<= 60 deg forward of vertical"),

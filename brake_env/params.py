@@ -283,9 +283,10 @@ class CabinParams:
     surfaces are derived from these numbers (:attr:`floorpan`, :attr:`toepan`, :attr:`seat_pan`,
     :attr:`seat_back`); moving the seat is a change of :attr:`seat_bight` alone.
 
-    Defaults reproduce SPEC section 5's segments: floorpan (-0.60, 0)-(0, 0), toepan to
-    (0.30, 0.30), seat pan from the bight (-0.88, 0.17) to (-0.40, 0.29), seat back from the
-    bight to (-1.155, 0.759).
+    With SPEC section 5's bight (-0.88, 0.17) and seat back recline (25.03 deg) the numbers
+    reproduce its segments: floorpan (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to
+    (-0.40, 0.29), seat back to (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
+    experiments/calibration): the bight at (-0.806, 0.214), the back reclined 29.4 deg.
     """
 
     seat_bight: tuple[float, float] = (-0.806, 0.214)

@@ -216,7 +216,7 @@ def _synthetic_trials() -> pd.DataFrame:
         cols[f"t_{name}"] = np.r_[times, nan2]
     kin = {
         # <= 60 deg: 6 of 8 (60 counts) -> 75 %, fails; median 45, 5th pct 13.5, 95th 66.85
-        "peak_torso_pitch": [10, 20, 30, 40, 50, 60, 61, 70],
+        "torso_pitch": [10, 20, 30, 40, 50, 60, 61, 70],
         # 0.05-0.20 m: 7 of 8 -> 87.5 %, fails
         "hip_excursion": [0.10] * 7 + [0.25],
         "chest_excursion": [0.25] * 8,
@@ -286,10 +286,10 @@ def test_fidelity_tables_by_hand():
     assert reb.loc["F_CF or F_AJ", "fraction"] == pytest.approx(2 / 8)
 
     checks = tables["kinematic_checks"].set_index("variable")
-    assert list(checks.index) == ["peak_torso_pitch", "hip_excursion", "shoulder_belt_force",
+    assert list(checks.index) == ["torso_pitch", "hip_excursion", "shoulder_belt_force",
                                   "max_penetration"]
     assert list(checks["n"]) == [ACCEPTED] * 4
-    for name, fraction, passed in (("peak_torso_pitch", 6 / 8, False),
+    for name, fraction, passed in (("torso_pitch", 6 / 8, False),
                                    ("hip_excursion", 7 / 8, False),
                                    ("shoulder_belt_force", 1.0, True),
                                    ("max_penetration", 1.0, True)):
@@ -298,9 +298,9 @@ def test_fidelity_tables_by_hand():
 
     kin = tables["kinematics"].set_index("variable")
     assert list(kin.index) == [v.column for v in KINEMATIC_VARIABLES]
-    assert kin.loc["peak_torso_pitch", "median"] == pytest.approx(45.0)
-    assert kin.loc["peak_torso_pitch", "p5"] == pytest.approx(13.5)
-    assert kin.loc["peak_torso_pitch", "p95"] == pytest.approx(66.85)
+    assert kin.loc["torso_pitch", "median"] == pytest.approx(45.0)
+    assert kin.loc["torso_pitch", "p5"] == pytest.approx(13.5)
+    assert kin.loc["torso_pitch", "p95"] == pytest.approx(66.85)
     assert kin.loc["shoulder_belt_force", "median"] == pytest.approx(8.5)  # kN
     assert kin.loc["max_penetration", "max"] == pytest.approx(24.0)  # mm
 
@@ -319,8 +319,8 @@ def test_fidelity_section_in_report(reported):
     assert saved["pulse_duration_s"] == pytest.approx(0.1)
     crashed = trials[trials["crashed"] & ~trials["unstable"]]
     checks = {r["variable"]: r for r in saved["kinematic_checks"]}
-    pitch = crashed["peak_torso_pitch"]
-    assert checks["peak_torso_pitch"]["fraction"] == pytest.approx(float((pitch <= 60).mean()))
+    pitch = crashed["torso_pitch"]
+    assert checks["torso_pitch"]["fraction"] == pytest.approx(float((pitch <= 60).mean()))
     belt = crashed["shoulder_belt_force"]
     assert checks["shoulder_belt_force"]["fraction"] == pytest.approx(
         float(belt.between(5000, 13000).mean()))

@@ -82,7 +82,7 @@ PK_SHOULDER_BELT = 9
 PK_TRUNK_THIGH = 10
 PK_PENETRATION = 11
 N_PEAKS = 12
-PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "peak_torso_pitch",
+PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "torso_pitch",
               "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
               "trunk_thigh_force", "max_penetration")
 """Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
