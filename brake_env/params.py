@@ -141,7 +141,7 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_reference_deg: float = 86.3
+    ankle_reference_deg: float = 83.8
     """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
     ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
     (SPEC section 2's switch) measures from a foot in line with the shank; 0 takes the table
@@ -211,10 +211,10 @@ class ContactParams:
     """Posterior offset of the thigh elements from the thigh axis (m)."""
     thigh_stiffness: float = 657.12
     thigh_damping: float = 57.92
-    back_points: tuple[tuple[float, float], ...] = ((-0.169, 0.08), (-0.179, 0.40))
+    back_points: tuple[tuple[float, float], ...] = ((-0.168, 0.08), (-0.178, 0.40))
     """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
     4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
-    calibration (experiments/calibration) moved both 7.9 cm deeper."""
+    calibration (experiments/calibration) moved both 7.8 cm deeper."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
@@ -235,7 +235,7 @@ class ContactParams:
     trunk_thigh_stop_stiffness: float = 150000.0
     """Added stiffness (N/m, per point and thigh) beyond the stop depth."""
     friction: float = 1.0
-    friction_velocity: float = 0.106
+    friction_velocity: float = 0.166
     """[default -> calibrated] Regularisation velocity v0 of the friction law (m/s); SPEC
     section 4's default 0.05, calibrated (experiments/calibration) against Table 2."""
     velocity_smoothing: float = 1e-3
@@ -286,19 +286,21 @@ class CabinParams:
     With SPEC section 5's bight (-0.88, 0.17) and seat back recline (25.03 deg) the numbers
     reproduce its segments: floorpan (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to
     (-0.40, 0.29), seat back to (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
-    experiments/calibration): the bight at (-0.806, 0.214), the back reclined 29.4 deg.
+    experiments/calibration): the bight at (-0.808, 0.238), the pan at 13.0 deg, the back
+    reclined 24.5 deg.
     """
 
-    seat_bight: tuple[float, float] = (-0.806, 0.214)
+    seat_bight: tuple[float, float] = (-0.808, 0.238)
     """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m).
     SPEC section 5 has (-0.88, 0.17); calibrated (experiments/calibration) against Table 2."""
-    seat_pan_angle_deg: float = math.degrees(math.atan2(_SEAT_PAN_RISE[1], _SEAT_PAN_RISE[0]))
-    """Seat pan angle above horizontal, nose up (deg)."""
+    seat_pan_angle_deg: float = 13.0
+    """[default -> calibrated] Seat pan angle above horizontal, nose up (deg); SPEC section 5's
+    segment gives 14.04."""
     seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
     """Seat pan length from the bight to the front edge (m)."""
-    seat_back_angle_deg: float = 29.4
+    seat_back_angle_deg: float = 24.5
     """[default -> calibrated] Seat back recline from vertical (deg); SPEC section 5's segment
-    gives 25.0."""
+    gives 25.03."""
     seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
     """Seat back length from the bight upward (m)."""
     toepan_angle_deg: float = 45.0

@@ -267,10 +267,9 @@ def test_surface_table_hand_values():
     bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
     assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
-    assert cab.seat_pan_angle_deg == pytest.approx(math.degrees(math.atan2(0.12, 0.48)),
-                                                   rel=1e-15)
-    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, 0.48 / length, 0.12 / length,
-                                             length, -0.12 / length, 0.48 / length], rel=1e-13)
+    assert cab.seat_pan_angle_deg == 13.0                          # calibrated (SPEC: 14.04)
+    c13, s13 = math.cos(math.radians(13.0)), math.sin(math.radians(13.0))
+    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c13, s13, length, -s13, c13], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
     # seat back: top end rearward and up of the bight by its length at the (calibrated) recline
     # from vertical, ending at the bight; the normal points forward (into the cabin) and up, at
@@ -422,7 +421,7 @@ def test_element_layout():
     # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
     # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
     # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it)
-    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.179, 0.40), (-0.169, 0.08)]
+    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.178, 0.40), (-0.168, 0.08)]
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
     assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)

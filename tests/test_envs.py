@@ -158,9 +158,9 @@ def test_posture_penalises_heel_distance_and_overbraking():
     assert hd < 0.0 and 400.0 < bf <= 1200.0
     assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (0.0 - hd) / 0.05), rel=1e-12)
     assert info["reward_braking"] == 0.0
-    # the rectus femoris (with a touch of vasti) lifts the leg off the pedal: HD about 0.32 m
+    # the rectus femoris (with some vasti) lifts the leg off the pedal: HD about 0.32 m
     env.reset(seed=0)
-    _, _, _, _, info = env.step(to_action(np.array([0, 0, 1, 0.05, 0, 0])))
+    _, _, _, _, info = env.step(to_action(np.array([0, 0, 1, 0.2, 0, 0])))
     hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
     assert info["pre_impact_rejection_reasons"] == ("heel_distance",)
     assert hd > 0.30 and bf <= 1200.0

@@ -350,7 +350,7 @@ def test_muscle_defaults_match_spec_table_1():
     assert m.see_strain_at_max_force == 0.04
     # [default -> calibrated] SPEC section 2's +90 deg switch became an angle, calibrated
     # against Table 2 (SPEC section 10)
-    assert m.ankle_reference_deg == 86.3 and m.activation_dynamics is True
+    assert m.ankle_reference_deg == 83.8 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -366,9 +366,9 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] back-contact depth and friction v0 (SPEC section 10; SPEC section
     # 4 had (-0.09, 0.08), (-0.10, 0.40) and 0.05 m/s); the published stiffness, damping and
     # friction coefficient stay
-    assert c.back_points == ((-0.169, 0.08), (-0.179, 0.40))
+    assert c.back_points == ((-0.168, 0.08), (-0.178, 0.40))
     assert (c.back_stiffness, c.back_damping) == (19715.0, 1737.5)
-    assert (c.friction, c.friction_velocity) == (1.0, 0.106)
+    assert (c.friction, c.friction_velocity) == (1.0, 0.166)
     b = p.belts
     assert (b.lap_anchor, b.shoulder_anchor) == ((-0.95, 0.10), (-1.10, 0.95))
     assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.11, 0.30))
@@ -385,9 +385,9 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] cabin placement and recline (SPEC section 10): SPEC section 5 has
     # the bight at (-0.88, 0.17) and the seat back 25 deg from vertical
     cab = p.cabin
-    assert cab.seat_bight == (-0.806, 0.214) and cab.seat_back_angle_deg == 29.4
-    assert (cab.seat_pan_angle_deg, cab.seat_pan_length) == pytest.approx(
-        (math.degrees(math.atan2(0.12, 0.48)), math.hypot(0.48, 0.12)), rel=1e-15)
+    assert cab.seat_bight == (-0.808, 0.238) and cab.seat_back_angle_deg == 24.5
+    assert cab.seat_pan_angle_deg == 13.0
+    assert cab.seat_pan_length == pytest.approx(math.hypot(0.48, 0.12), rel=1e-15)
     assert cab.seat_back_length == pytest.approx(math.hypot(0.275, 0.589), rel=1e-15)
     assert (cab.toepan_angle_deg, cab.floorpan_length) == (45.0, 0.60)
     assert cab.toepan_length == pytest.approx(0.30 * math.sqrt(2.0), rel=1e-15)
@@ -395,7 +395,8 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat;
     # with SPEC's seat bight the numbers reproduce SPEC's points)
     spec_recline = math.degrees(math.atan2(0.275, 0.589))
-    cab = CabinParams(seat_bight=(-0.88, 0.17), seat_back_angle_deg=spec_recline)
+    cab = CabinParams(seat_bight=(-0.88, 0.17), seat_back_angle_deg=spec_recline,
+                      seat_pan_angle_deg=math.degrees(math.atan2(0.12, 0.48)))
     assert np.allclose(cab.floorpan, ((-0.60, 0.0), (0.0, 0.0)), atol=1e-12)
     assert np.allclose(cab.toepan, ((0.0, 0.0), (0.30, 0.30)), atol=1e-12)
     assert np.allclose(cab.seat_pan, ((-0.88, 0.17), (-0.40, 0.29)), atol=1e-12)

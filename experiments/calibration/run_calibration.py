@@ -27,8 +27,8 @@ from agents.calibration import (
 )
 
 PROBE_START = (-0.84, 0.17, 14.04, 25.03, 0.185, 90.0, 0.18)
-"""Start: SPEC's cabin with the seat 4 cm forward, the back points 9.5 cm deeper and v0 =
-0.18 m/s (the probe of the physical-fidelity issue); the other values are SPEC's."""
+"""First round's start: SPEC's cabin with the seat 4 cm forward, the back points 9.5 cm deeper
+and v0 = 0.18 m/s (the probe of the physical-fidelity issue); the other values are SPEC's."""
 
 
 def _markdown_table(table) -> str:
@@ -70,6 +70,16 @@ def write_report(out: Path, result: dict, table) -> None:
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
+def _current_values() -> list[float]:
+    """The free parameters' values in today's default ``ModelParams``."""
+    from brake_env.params import ModelParams
+
+    p = ModelParams()
+    return [p.cabin.seat_bight[0], p.cabin.seat_bight[1], p.cabin.seat_pan_angle_deg,
+            p.cabin.seat_back_angle_deg, -p.contacts.back_points[0][0],
+            p.muscles.ankle_reference_deg, p.contacts.friction_velocity]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="experiments/calibration/run")
@@ -77,11 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--evaluations", type=int, default=250)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-sensitivity", action="store_true")
+    parser.add_argument("--start", choices=("probe", "defaults"), default="probe",
+                        help="start from the probe point or from today's defaults (a second "
+                             "round after a model change)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     t0 = time.perf_counter()
+    start = PROBE_START if args.start == "probe" else _current_values()
     result = calibrate(out, n_trials=args.trials, seed=args.seed,
-                       max_evaluations=args.evaluations, start=PROBE_START)
+                       max_evaluations=args.evaluations, start=start,
+                       sigma0=0.2 if args.start == "probe" else 0.08)
     values = [result["values"][p.name] for p in FREE_PARAMETERS]
     if args.no_sensitivity:
         import pandas as pd
