@@ -171,18 +171,18 @@ def test_floor_contact_normal_and_friction():
     surfaces = floor_surface()
     elements = element_row(LAW_FOOT, FOOT)
     # p = 5 mm, compressing at 0.2 m/s, slipping forward at 0.1 m/s
-    fx, fy, fn, c_n, c_t = surface_contact(0.3, -0.005, 0.1, -0.2, elements, 0, surfaces, 0,
+    fx, fy, fn, c_n, c_t, _ = surface_contact(0.3, -0.005, 0.1, -0.2, elements, 0, surfaces, 0,
                                            1.0, V0, V_SMOOTH)
     fn_hand = 8839 * 0.005**1.066 + 376.8 * 0.005**0.4456 * 0.2**0.3896
     assert fn == pytest.approx(fn_hand, rel=1e-13)
     assert fy == pytest.approx(fn_hand, rel=1e-13)
     assert fx == pytest.approx(-1.0 * fn_hand * 0.1 / math.sqrt(0.1**2 + 0.05**2), rel=1e-13)
     # slipping backward, mu = 0.6: friction forward
-    fx, fy, fn, _, _ = surface_contact(0.3, -0.005, -0.1, -0.2, elements, 0, surfaces, 0, 0.6,
+    fx, fy, fn, _, _, _ = surface_contact(0.3, -0.005, -0.1, -0.2, elements, 0, surfaces, 0, 0.6,
                                        V0, V_SMOOTH)
     assert fx == pytest.approx(0.6 * fn_hand * 0.1 / math.sqrt(0.1**2 + 0.05**2), rel=1e-13)
     # friction magnitude never exceeds mu F_n, reaching it at large slip
-    fx, fy, fn, _, _ = surface_contact(0.3, -0.005, 100.0, -0.2, elements, 0, surfaces, 0, 1.0,
+    fx, fy, fn, _, _, _ = surface_contact(0.3, -0.005, 100.0, -0.2, elements, 0, surfaces, 0, 1.0,
                                        V0, V_SMOOTH)
     assert abs(fx) < fn and abs(fx) == pytest.approx(fn, rel=2e-7)
 
@@ -191,7 +191,7 @@ def test_floor_contact_damping_coefficients_match_finite_differences():
     surfaces = floor_surface()
     elements = element_row(LAW_FOOT, FOOT)
     px, py, vx, vy = 0.3, -0.004, 0.03, -0.1
-    _, _, _, c_n, c_t = surface_contact(px, py, vx, vy, elements, 0, surfaces, 0, 1.0, V0,
+    _, _, _, c_n, c_t, _ = surface_contact(px, py, vx, vy, elements, 0, surfaces, 0, 1.0, V0,
                                         V_SMOOTH)
     h = 1e-7
     fy_p = surface_contact(px, py, vx, vy + h, elements, 0, surfaces, 0, 1.0, V0, V_SMOOTH)[1]
@@ -213,7 +213,7 @@ def test_no_force_outside_extent_or_without_penetration(px, py):
     for law, params in ((LAW_FOOT, FOOT), (LAW_LINEAR, (657.12, 57.92))):
         elements = element_row(law, params)
         out = surface_contact(px, py, 0.1, -0.5, elements, 0, surfaces, 0, 1.0, V0, V_SMOOTH)
-        assert out == (0.0, 0.0, 0.0, 0.0, 0.0)
+        assert out == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_contact_inside_extent_edges():
@@ -233,7 +233,7 @@ def test_sloped_toepan_contact():
     elements = element_row(LAW_LINEAR, (k, c))
     point = 0.2 * t - 0.004 * n      # 0.2 m up the toepan, 4 mm deep
     vel = -0.1 * n + 0.05 * t        # compressing at 0.1 m/s, slipping up at 0.05 m/s
-    fx, fy, fn, _, _ = surface_contact(point[0], point[1], vel[0], vel[1], elements, 0, surfaces,
+    fx, fy, fn, _, _, _ = surface_contact(point[0], point[1], vel[0], vel[1], elements, 0, surfaces,
                                        TOEPAN, 1.0, V0, V_SMOOTH)
     fn_hand = 657.12 * 0.004 + 57.92 * 0.1
     ft_hand = -1.0 * fn_hand * 0.05 / math.sqrt(0.05**2 + 0.05**2)
@@ -246,25 +246,45 @@ def test_sloped_toepan_contact():
 
 
 def test_surface_table_hand_values():
-    s = surface_table(ModelParams())
-    # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it
+    params = ModelParams()
+    cab = params.cabin
+    s = surface_table(params)
+    # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it (SPEC
+    # section 5's floorpan and 45 deg toepan, which the calibration leaves in place)
+    assert (cab.floorpan_length, cab.toepan_angle_deg, cab.toepan_length) == pytest.approx(
+        (0.60, 45.0, 0.3 * R2), rel=1e-15)
     assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05],
                                         abs=1e-15)
     assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
                                        0.05, 0.0], rel=1e-14, abs=1e-15)
-    # the seat bight joins seat pan (start) and seat back (end)
+    # the seat bight joins seat pan (start) and seat back (end); the seat back also acts
+    # seat_back_extension (0.25 m) below the bight, along its own line
+    assert cab.junction_margin == 0.05 and cab.seat_back_extension == 0.25
     assert (s[SEAT_PAN, 7], s[SEAT_PAN, 8], s[SEAT_BACK, 7], s[SEAT_BACK, 8]) == (
-        0.05, 0.0, 0.0, 0.05)
-    # seat pan (-0.88, 0.17) -> (-0.40, 0.29): 14 deg nose-up, normal up
+        0.05, 0.0, 0.0, 0.25)
+    # the seat pan from the (calibrated) bight, SPEC section 5's 14 deg nose-up and 0.495 m
+    # (the rise (0.48, 0.12) of SPEC's segment), normal up
+    bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
-    assert s[SEAT_PAN, :7] == pytest.approx([-0.88, 0.17, 0.48 / length, 0.12 / length,
-                                             length, -0.12 / length, 0.48 / length], rel=1e-13)
+    assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
+    assert cab.seat_pan_angle_deg == 13.0                          # calibrated (SPEC: 14.04)
+    c13, s13 = math.cos(math.radians(13.0)), math.sin(math.radians(13.0))
+    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c13, s13, length, -s13, c13], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
-    # seat back: normal points forward (into the cabin), 25 deg from vertical
+    # seat back: top end rearward and up of the bight by its length at the (calibrated) recline
+    # from vertical, ending at the bight; the normal points forward (into the cabin) and up, at
+    # the recline angle above horizontal
+    recline = math.radians(cab.seat_back_angle_deg)
+    back_length = math.hypot(0.275, 0.589)                       # SPEC section 5's length
+    assert cab.seat_back_length == pytest.approx(back_length, rel=1e-15)
+    top = (bx - back_length * math.sin(recline), by + back_length * math.cos(recline))
+    assert s[SEAT_BACK, :2] == pytest.approx(top, rel=1e-13)
+    assert s[SEAT_BACK, 0] + s[SEAT_BACK, 4] * s[SEAT_BACK, 2] == pytest.approx(bx, rel=1e-13)
+    assert s[SEAT_BACK, 1] + s[SEAT_BACK, 4] * s[SEAT_BACK, 3] == pytest.approx(by, rel=1e-13)
     nx, ny = s[SEAT_BACK, 5], s[SEAT_BACK, 6]
     assert nx > 0.85 and ny > 0.0
-    assert math.degrees(math.atan2(ny, nx)) == pytest.approx(25.0, abs=0.1)
-    assert s[SEAT_BACK, 4] == pytest.approx(math.hypot(0.275, 0.589), rel=1e-13)
+    assert math.degrees(math.atan2(ny, nx)) == pytest.approx(cab.seat_back_angle_deg, abs=1e-12)
+    assert s[SEAT_BACK, 4] == pytest.approx(back_length, rel=1e-13)
 
 
 def test_no_gap_in_the_floor_toepan_corner():
@@ -292,18 +312,28 @@ def test_heel_distance_to_the_toepan():
 
 
 def test_belt_force_tension_only():
-    # anchor at the origin, body point at (3, 4): length 5
-    fx, fy, tension = belt_force(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
+    # anchor at the origin, body point at (3, 4) at rest: length 5
+    def belt(px, py, ax, ay, rest, k, vx=0.0, vy=0.0, c=0.0):
+        return belt_force(px, py, vx, vy, ax, ay, rest, k, c)
+
+    fx, fy, tension = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
     assert tension == pytest.approx(100.0 * (5 - 4), rel=1e-14)
     assert (fx, fy) == pytest.approx((-60.0, -80.0), rel=1e-14)  # pulls toward the anchor
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 5.0, 100.0) == (0.0, 0.0, 0.0)
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 6.0, 100.0) == (0.0, 0.0, 0.0)   # slack
-    assert belt_force(3.0, 4.0, 0.0, 0.0, 0.0, 100.0) == (0.0, 0.0, 0.0)   # not locked
-    assert belt_force(3.0, 4.0, 0.0, 0.0, -1.0, 100.0) == (0.0, 0.0, 0.0)
-    fx, fy, tension = belt_force(-1.0, 2.0, 1.0, 1.0, 1.0, 50.0)
+    assert belt(3.0, 4.0, 0.0, 0.0, 5.0, 100.0) == (0.0, 0.0, 0.0)
+    assert belt(3.0, 4.0, 0.0, 0.0, 6.0, 100.0) == (0.0, 0.0, 0.0)   # slack
+    assert belt(3.0, 4.0, 0.0, 0.0, 0.0, 100.0) == (0.0, 0.0, 0.0)   # not locked
+    assert belt(3.0, 4.0, 0.0, 0.0, -1.0, 100.0) == (0.0, 0.0, 0.0)
+    fx, fy, tension = belt(-1.0, 2.0, 1.0, 1.0, 1.0, 50.0)
     length = math.sqrt(5.0)
     assert tension == pytest.approx(50.0 * (length - 1.0), rel=1e-14)
     assert (fx, fy) == pytest.approx((tension * 2 / length, tension * -1 / length), rel=1e-14)
+    # damping acts on the stretching rate (moving away from the anchor at 0.6 m/s along the
+    # belt: (3, 4)/5 * v with v = (0.36, 0.48)), only while stretched, never below zero
+    _, _, t_damped = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, 0.36, 0.48, 50.0)
+    assert t_damped == pytest.approx(100.0 + 50.0 * 0.6, rel=1e-14)
+    _, _, t_paying_back = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, -3.6, -4.8, 50.0)
+    assert t_paying_back == 0.0
+    assert belt(3.0, 4.0, 0.0, 0.0, 5.5, 100.0, 3.6, 4.8, 50.0) == (0.0, 0.0, 0.0)
 
 
 def test_belt_strain_definition_in_the_state_derivative():
@@ -319,6 +349,7 @@ def test_belt_strain_definition_in_the_state_derivative():
         return np.array([x + math.cos(th) * lx - math.sin(th) * ly,
                          yh + math.sin(th) * lx + math.cos(th) * ly])
 
+    params = params.with_restraints("hardin2004")
     lap_anchor, shoulder_anchor = np.array([-0.95, 0.10]), np.array([-1.10, 0.95])
     lap_d = lap_anchor - world(0.12, 0.10)
     sh_d = shoulder_anchor - world(0.11, 0.30)
@@ -387,7 +418,10 @@ def test_element_layout():
         assert np.all(rows[:, EL_SURFACES] == 1 << SEAT_PAN)
     hat = el[seg == SEG_HAT]
     assert len(hat) == 2
-    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.10, 0.40), (-0.09, 0.08)]
+    # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
+    # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
+    # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it)
+    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.178, 0.40), (-0.168, 0.08)]
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
-    assert np.all(hat[:, EL_SURFACES] == 1 << SEAT_BACK)
+    assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)
