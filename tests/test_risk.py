@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from spec_values import TABLE_4
 
 import brake_env
 from brake_env.injury import ankle_injury_probability
@@ -64,18 +65,7 @@ def test_risk_and_injury_do_not_import_pandas_at_module_level(filename: str) -> 
 
 # --- the published map against Table 4 evaluated by hand --------------------------------------
 
-# Table 4 of the publication, transcribed from SPEC section 8 (values only, no standard errors).
-TABLE4_BY_HAND = {
-    "F_RF": {"a0": 1.741e3, "b1": 3.184e0, "b2": -1.962e4, "b3": 7.539e0, "c12": 5.903e0,
-             "c13": 4.668e-2, "c23": 2.327e1, "c11": -1.022e-3, "c22": 3.867e4,
-             "c33": 2.328e-1},
-    "F_CF": {"a0": -1.257e4, "b1": 1.286e1, "b2": -3.617e4, "b3": -3.120e2, "c12": 1.509e1,
-             "c13": 1.750e-1, "c23": -5.547e2, "c11": 9.970e-4, "c22": -8.603e4,
-             "c33": -1.494e0},
-    "F_AJ": {"a0": -1.195e4, "b1": 1.564e1, "b2": -1.526e3, "b3": -2.421e2, "c12": -8.310e0,
-             "c13": 1.226e-1, "c23": -5.119e2, "c11": -1.337e-3, "c22": -1.423e5,
-             "c33": -1.186e0},
-}
+TABLE4_BY_HAND = TABLE_4
 
 
 def test_paper_risk_map_predict_matches_table4_by_hand() -> None:
