@@ -152,6 +152,17 @@ def _posture_result(action: np.ndarray, reward: float, info_row: dict[str, Any],
                            wall_time=0.0)
 
 
+def _strategy(low: float, high: float, popsize: int, seed: int, sigma0: float | None) -> Any:
+    """CMA-ES over the six actions in [low, high], started at the box centre with a step of a
+    quarter of its width (or ``sigma0``)."""
+    import cma
+
+    sigma = 0.25 * (high - low) if sigma0 is None else float(sigma0)
+    return cma.CMAEvolutionStrategy(np.full(6, 0.5 * (low + high)), sigma,
+                                    {"bounds": [low, high], "popsize": popsize,
+                                     "seed": seed + 1, "verbose": -9})
+
+
 def best_posture_stimulation(context: Mapping[str, Any] | None = None, *,
                              evaluations: int = POSTURE_EVALUATIONS, seed: int = 0,
                              env_kwargs: Mapping[str, Any] | None = None,
@@ -169,15 +180,9 @@ def best_posture_stimulation(context: Mapping[str, Any] | None = None, *,
     Returns the best candidate seen (its reward, terms and summary are those the vector env
     reported for it) and the per-generation best rewards.
     """
-    import cma
-
     t0 = time.perf_counter()
     batch = _PostureBatch(popsize, context, env_kwargs)
-    lo, hi = batch.low, batch.high
-    sigma = 0.25 * (hi - lo) if sigma0 is None else float(sigma0)
-    es = cma.CMAEvolutionStrategy(np.full(6, 0.5 * (lo + hi)), sigma,
-                                  {"bounds": [lo, hi], "popsize": popsize, "seed": seed + 1,
-                                   "verbose": -9})
+    es = _strategy(batch.low, batch.high, popsize, seed, sigma0)
     best: tuple[float, np.ndarray, dict[str, Any]] | None = None
     history: list[float] = []
     try:
@@ -340,15 +345,9 @@ def best_constant_crash_stimulation(seeds: Sequence[int], *,
     ``env_kwargs``: constructor arguments (e.g. ``time_to_impact_range=(0.2, 0.3)`` for short
     episodes, ``neural_delay``).  Settings as :func:`best_posture_stimulation`.
     """
-    import cma
-
     t0 = time.perf_counter()
     batch = _CrashBatch(popsize, seeds, env_kwargs)
-    lo, hi = batch.low, batch.high
-    sigma = 0.25 * (hi - lo) if sigma0 is None else float(sigma0)
-    es = cma.CMAEvolutionStrategy(np.full(6, 0.5 * (lo + hi)), sigma,
-                                  {"bounds": [lo, hi], "popsize": popsize, "seed": seed + 1,
-                                   "verbose": -9})
+    es = _strategy(batch.low, batch.high, popsize, seed, sigma0)
     best: YardstickResult | None = None
     history: list[float] = []
     ns = len(batch.seeds)
