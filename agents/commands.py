@@ -118,6 +118,112 @@ register_command("report", "write report.md, CSVs and figures of a finished stud
 
 
 # ---------------------------------------------------------------------------------------------
+# train
+# ---------------------------------------------------------------------------------------------
+
+
+def parse_env_options(items: list[str] | None) -> dict[str, Any]:
+    """``NAME=VALUE`` pairs (VALUE as JSON, else as text) as environment options."""
+    import json
+
+    out: dict[str, Any] = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise CliError(f"--env-option {item!r} is not NAME=VALUE")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        out[name] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+def _add_env_option_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--env-option", action="append", metavar="NAME=VALUE",
+                   help="environment option, e.g. randomize_context=true (repeatable)")
+
+
+def _add_train_arguments(p: argparse.ArgumentParser) -> None:
+    from agents.train import ALGOS, DEFAULT_EVAL_EPISODES, MAX_SEED
+    from brake_env.registration import ENV_IDS
+
+    p.add_argument("--algo", required=True, choices=ALGOS, help="stable-baselines3 algorithm")
+    p.add_argument("--env", required=True, choices=ENV_IDS, metavar="ID",
+                   help=f"environment id: {', '.join(ENV_IDS)}")
+    p.add_argument("--steps", type=int_at_least(1), metavar="N",
+                   help="total env steps (default: n_timesteps of the hyperparameter file)")
+    p.add_argument("--seed", type=int_at_least(0), default=0,
+                   help=f"seed, 0-{MAX_SEED} (default: 0)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="run directory (created; an interrupted run there is resumed)")
+    _add_env_option_argument(p)
+    p.add_argument("--hyperparams", metavar="FILE.yml",
+                   help="RL Zoo hyperparameter file (default: "
+                        "experiments/agents/hyperparams/ALGO.yml)")
+    p.add_argument("--eval-freq", type=int_at_least(1), metavar="STEPS",
+                   help="env steps between evaluations on held-out seeds (default: N / 20)")
+    p.add_argument("--eval-episodes", type=int_at_least(1), default=DEFAULT_EVAL_EPISODES,
+                   metavar="K", help=f"held-out episodes per evaluation (default: "
+                                     f"{DEFAULT_EVAL_EPISODES})")
+    p.add_argument("--checkpoint-freq", type=int_at_least(1), metavar="STEPS",
+                   help="env steps between checkpoints (default: N / 10)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from agents.train import MAX_SEED, TrainError, train
+
+    if args.seed > MAX_SEED:
+        raise CliError(f"--seed must be at most {MAX_SEED}, got {args.seed}")
+    try:
+        summary = train(args.out, args.algo, args.env, args.steps, args.seed,
+                        env_kwargs=parse_env_options(args.env_option),
+                        hyperparams_file=args.hyperparams, eval_freq=args.eval_freq,
+                        eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
+                        progress=not args.no_progress)
+    except TrainError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot write the run directory {args.out}: "
+                       f"{error_reason(exc)}") from None
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; checkpoints are kept in {args.out}: run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
+    print(format_train_summary(summary))
+    return EXIT_OK
+
+
+def format_train_summary(s: Any) -> str:
+    """A few readable lines about a :class:`~agents.train.TrainSummary`."""
+    if s.already_finished:
+        head = f"{s.out_dir} already holds the finished run ({s.num_timesteps} env steps)"
+    elif s.resumed_from is not None:
+        head = (f"resumed from the checkpoint at {s.resumed_from} env steps; trained "
+                f"{s.steps_this_run} more to {s.num_timesteps}")
+    else:
+        head = f"trained {s.num_timesteps} env steps"
+    rate = "n/a" if s.steps_per_second is None else f"{s.steps_per_second:.0f}"
+    lines = [head, f"model: {s.model_path}" + (f", normalisation: {s.vecnormalize_path}"
+                                               if s.vecnormalize_path else ""),
+             f"wall time {s.wall_time_s:.1f} s this run, {s.total_wall_time_s:.1f} s in all; "
+             f"{rate} env steps/s while learning"]
+    for label, ev in (("last", s.last_eval), ("best", s.best_eval)):
+        if ev:
+            lines.append(f"{label} evaluation on held-out seeds: mean return "
+                         f"{ev['mean_return']:.3f} (SD {ev['std_return']:.3f}) at "
+                         f"{int(ev['timesteps'])} steps")
+    lines.append(f"run record: {s.out_dir / 'run.json'}; TensorBoard: tensorboard --logdir "
+                 f"{s.out_dir / 'tb'}")
+    return "\n".join(lines)
+
+
+register_command("train", "train a PPO or SAC agent (stable-baselines3) on a brake-env "
+                 "environment; resumable", _add_train_arguments, _run_train)
+
+
+# ---------------------------------------------------------------------------------------------
 # demo
 # ---------------------------------------------------------------------------------------------
 

@@ -1,0 +1,37 @@
+# SAC hyperparameters in the RL Baselines3 Zoo format (one entry per environment id).
+# Read by `brake-env train --algo sac` and by `python -m rl_zoo3.train --algo sac
+# --gym-packages brake_env -conf experiments/agents/hyperparams/sac.yml`.
+# How these were chosen: experiments/agents/README.md ("Tuning").
+
+BrakePosture-v0:
+  # One-step episodes: Q(s, a) is the episode reward itself, a regression on the replay buffer.
+  n_envs: 16
+  n_timesteps: !!float 4e4
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  buffer_size: 100000
+  learning_starts: 256
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 8
+  learning_rate: !!float 1e-3
+  gamma: 0.99
+  tau: 0.02
+  ent_coef: 'auto'
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+BrakeCrash-v0:
+  n_envs: 16
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  buffer_size: 300000
+  learning_starts: 2000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 4
+  learning_rate: !!float 3e-4
+  gamma: 0.99
+  tau: 0.005
+  ent_coef: 'auto'
+  policy_kwargs: "dict(net_arch=[256, 256])"
