@@ -224,6 +224,58 @@ register_command("train", "train a PPO or SAC agent (stable-baselines3) on a bra
 
 
 # ---------------------------------------------------------------------------------------------
+# evaluate
+# ---------------------------------------------------------------------------------------------
+
+
+def _add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    from agents.evaluate import BASELINES
+    from brake_env.registration import ENV_IDS
+
+    p.add_argument("model_dir", metavar="MODEL_DIR", nargs="?",
+                   help="a finished 'brake-env train' directory")
+    p.add_argument("--baseline", choices=BASELINES,
+                   help="evaluate a baseline instead of a trained model")
+    p.add_argument("--env", choices=ENV_IDS, metavar="ID",
+                   help="environment id (default: the model's; required with --baseline)")
+    p.add_argument("--episodes", type=int_at_least(1), default=20, metavar="N",
+                   help="held-out episodes (default: 20)")
+    p.add_argument("--out", metavar="DIR", required=True, help="folder for the outputs")
+    p.add_argument("--study", metavar="STUDY_DIR",
+                   help="a finished 'brake-env study': its fitted risk map and percentiles")
+    _add_env_option_argument(p)
+    p.add_argument("--seed", type=int_at_least(0), default=0,
+                   help="seed of the random baseline and of CMA-ES (default: 0)")
+    p.add_argument("--cmaes-evaluations", type=int_at_least(1), metavar="K",
+                   help="CMA-ES candidates per search (default: 960 posture, 240 crash)")
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from agents.evaluate import EvaluationError, evaluate
+
+    try:
+        result = evaluate(args.out, model_dir=args.model_dir, baseline=args.baseline,
+                          env_id=args.env, episodes=args.episodes, study_dir=args.study,
+                          env_kwargs=parse_env_options(args.env_option), seed=args.seed,
+                          cmaes_evaluations=args.cmaes_evaluations)
+    except EvaluationError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot write the evaluation to {args.out}: "
+                       f"{error_reason(exc)}") from None
+    s = result.summary
+    print(f"{result.policy} on {result.env_id}: mean return {s['mean_return']:.3f} (SD "
+          f"{s['std_return']:.3f}) over {s['episodes']} held-out episodes")
+    print(f"wrote {result.files['evaluation.md']} with "
+          + ", ".join(name for name in result.files if name != "evaluation.md"))
+    return EXIT_OK
+
+
+register_command("evaluate", "evaluate a trained agent or a baseline on held-out episodes and "
+                 "the risk map", _add_evaluate_arguments, _run_evaluate)
+
+
+# ---------------------------------------------------------------------------------------------
 # demo
 # ---------------------------------------------------------------------------------------------
 

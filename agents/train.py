@@ -96,6 +96,8 @@ EVAL_SEED_START = 1_000_000
 """First episode seed of the EvalCallback's held-out episodes."""
 TEST_SEED_START = 2_000_000
 """First episode seed of ``brake-env evaluate`` (disjoint from training and EvalCallback)."""
+TORCH_THREADS = 1
+"""Threads of torch while training (the simulation uses every core)."""
 DEFAULT_EVAL_EPISODES = 16
 """Held-out episodes per evaluation during training."""
 N_EVALUATIONS = 20
@@ -600,9 +602,13 @@ def _run(out: Path, record: dict[str, Any], hp: Hyperparams, algo: str, env_id: 
          env_kwargs: dict[str, Any], steps: int, seed: int, eval_freq: int | None,
          eval_episodes: int, checkpoint_freq: int | None, progress: bool, verbose: int,
          t_start: float) -> TrainSummary:
+    import torch
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
+    # The networks are small; two torch threads competing with the simulation's threads on
+    # two cores made SAC's gradient steps 40 times slower (152 vs 3.8 ms, measured).
+    torch.set_num_threads(TORCH_THREADS)
     cls = _algo_class(algo)
     ckpt_dir = out / CHECKPOINT_DIR
     resume = latest_checkpoint(ckpt_dir) if ckpt_dir.is_dir() else None
