@@ -5,6 +5,7 @@ end to end).  Registered into :mod:`brake_env.cli`, which imports this module by
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -176,6 +177,12 @@ def _run_train(args: argparse.Namespace) -> int:
 
     if args.seed > MAX_SEED:
         raise CliError(f"--seed must be at most {MAX_SEED}, got {args.seed}")
+
+    def terminated(signum: int, frame: Any) -> None:
+        # As Ctrl-C: run.json records the steps reached; the checkpoints stay for a resume.
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminated)
     try:
         summary = train(args.out, args.algo, args.env, args.steps, args.seed,
                         env_kwargs=parse_env_options(args.env_option),
@@ -280,16 +287,30 @@ register_command("evaluate", "evaluate a trained agent or a baseline on held-out
 # ---------------------------------------------------------------------------------------------
 
 
+DEMO_PPO_STEPS = 4096
+"""Env steps of the demo's PPO run (BrakePosture-v0 episodes, about a minute on 2 cores)."""
+DEMO_CMAES_EVALUATIONS = 240
+"""The demo's CMA-ES budget (a quarter of the yardstick's default, about 5 s on 2 cores)."""
+DEMO_EPISODES = 20
+"""Held-out episodes of each demo evaluation."""
+
+
 def _add_demo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", default="brake-env-demo",
                    help="folder for the demo's outputs (default: ./brake-env-demo)")
     p.add_argument("--n", type=int, default=200,
                    help="stimulation sets of the small baseline study (default: 200)")
+    p.add_argument("--ppo-steps", type=int_at_least(1), default=DEMO_PPO_STEPS, metavar="N",
+                   help=f"env steps of the short PPO run (default: {DEMO_PPO_STEPS})")
+    p.add_argument("--cmaes-evaluations", type=int_at_least(1), default=DEMO_CMAES_EVALUATIONS,
+                   metavar="K", help=f"CMA-ES candidates of the yardstick (default: "
+                                     f"{DEMO_CMAES_EVALUATIONS})")
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    """One trial with its figure, a small baseline study with its report, and one closed-loop
-    BrakeCrash-v0 episode: every layer of the product, end to end, in about a minute."""
+    """One trial with its figure, a small baseline study with its report, one closed-loop
+    BrakeCrash-v0 episode, a short PPO run on BrakePosture-v0 and its evaluation against the
+    random and CMA-ES baselines: every layer of the product, end to end, in a few minutes."""
     import gymnasium as gym
     import numpy as np
 
@@ -306,7 +327,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(f"cannot create demo folder {out}: {error_reason(exc)}") from None
     stimulation = [0.2, 0.1, 0.1, 0.6, 0.3, 0.3]
-    print(f"1/3  one braking trial and crash, stimulation {stimulation}")
+    print(f"1/5  one braking trial and crash, stimulation {stimulation}")
     result = simulate_trial(stimulation, record=True)
     pre, peaks = result.pre_impact, result.peaks
     print(f"     BF {pre['pedal_force']:.0f} N, HD {pre['heel_distance']:.3f} m, "
@@ -314,12 +335,12 @@ def _run_demo(args: argparse.Namespace) -> int:
           f"F_AJ {peaks['F_AJ']:.0f} N")
     trial_figure(result).savefig(out / "trial.png", dpi=120)
     print(f"     figure: {out / 'trial.png'}")
-    print(f"2/3  baseline study of {args.n} random stimulation sets, then its report")
+    print(f"2/5  baseline study of {args.n} random stimulation sets, then its report")
     study_dir = out / "study"
     summary = run_study(study_dir, n=args.n, seed=0, progress=False)
     report = write_report(study_dir)
     print(f"     {summary.counts.get('accepted', 0)} of {args.n} accepted; report: {report}")
-    print("3/3  one BrakeCrash-v0 episode, constant moderate braking")
+    print("3/5  one BrakeCrash-v0 episode, constant moderate braking")
     env = gym.make("BrakeCrash-v0")
     env.reset(seed=0)
     action = np.array(stimulation, dtype=np.float32) * 2.0 - 1.0
@@ -334,10 +355,47 @@ def _run_demo(args: argparse.Namespace) -> int:
     peak_cf = summary_info.get("F_CF", float("nan"))
     peak_aj = summary_info.get("F_AJ", float("nan"))
     print(f"     {steps} steps, return {total:.2f}, F_CF {peak_cf:.0f} N, F_AJ {peak_aj:.0f} N")
+    _demo_agents(out, study_dir, args.ppo_steps, args.cmaes_evaluations)
     return EXIT_OK
 
 
+def _demo_agents(out: Path, study_dir: Path, ppo_steps: int, cmaes_evaluations: int) -> None:
+    """Steps 4 and 5 of the demo: a short PPO run, then PPO, random and CMA-ES on the same
+    held-out episodes, read against the demo's study."""
+    from agents.evaluate import evaluate
+    from agents.train import TrainError, train
+
+    env_id = "BrakePosture-v0"
+    print(f"4/5  PPO on {env_id}, {ppo_steps} env steps (hyperparameters: "
+          "experiments/agents/hyperparams/ppo.yml)")
+    try:
+        run = train(out / "ppo", "ppo", env_id, ppo_steps, seed=0,
+                    eval_freq=max(1, ppo_steps // 4), progress=False)
+    except TrainError as exc:
+        raise CliError(f"demo PPO run: {exc}") from None
+    rate = "n/a" if run.steps_per_second is None else f"{run.steps_per_second:.0f}"
+    print(f"     {run.num_timesteps} env steps in {run.total_wall_time_s:.0f} s ({rate} steps/s)"
+          f"; model: {run.model_path}; record: {run.out_dir / 'run.json'}")
+    print(f"5/5  evaluation on {DEMO_EPISODES} held-out episodes: PPO, random, CMA-ES "
+          f"({cmaes_evaluations} candidates)")
+    rows = []
+    for name, kwargs in (("ppo", {"model_dir": run.out_dir}),
+                         ("random", {"baseline": "random", "env_id": env_id}),
+                         ("cmaes", {"baseline": "cmaes", "env_id": env_id,
+                                    "cmaes_evaluations": cmaes_evaluations})):
+        result = evaluate(out / f"eval-{name}", episodes=DEMO_EPISODES, study_dir=study_dir,
+                          **kwargs)
+        m = result.summary["means"]
+        rows.append((name, result.summary["mean_return"], m["F_CF"], m["F_AJ"],
+                     result.files["evaluation.md"]))
+    print(f"     {'policy':<8}{'return':>9}{'F_CF (N)':>10}{'F_AJ (N)':>10}  report")
+    for name, ret, cf, aj, path in rows:
+        print(f"     {name:<8}{ret:>9.3f}{cf or float('nan'):>10.0f}{aj or float('nan'):>10.0f}"
+              f"  {path}")
+
+
 register_command("demo", "run every layer end to end: a trial, a small study and report, an "
-                 "RL environment episode", _add_demo_arguments, _run_demo)
+                 "RL environment episode, a short PPO run evaluated against baselines",
+                 _add_demo_arguments, _run_demo)
 
 

@@ -323,9 +323,10 @@ def _episode_frame(summaries: list[dict[str, Any]], seeds: list[int], policy: st
                 continue
             for name in ranks:
                 values = study[name].to_numpy(dtype=float)[near]
-                own = float(frame[name].iloc[i])
-                ranks[name][i] = 100.0 * float(np.mean(values <= own))
                 medians[name][i] = float(np.median(values))
+                own = float(frame[name].iloc[i])
+                if np.isfinite(own):        # an unstable crash has no peak to rank
+                    ranks[name][i] = 100.0 * float(np.mean(values <= own))
     frame["similar_trials"] = similar
     for name in ranks:
         frame[f"{name}_percentile"] = ranks[name]

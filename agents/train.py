@@ -452,9 +452,14 @@ def _make_eval_callback(out: Path, eval_env: Any, every_calls: int, episodes: in
                              float(np.std(self.evaluations_results[-1])))
             return result
 
-    return HeldOutEval(eval_env, n_eval_episodes=episodes, eval_freq=every_calls,
-                       best_model_save_path=str(out / "best"), log_path=str(out),
-                       deterministic=True, verbose=0)
+    callback = HeldOutEval(eval_env, n_eval_episodes=episodes, eval_freq=every_calls,
+                           best_model_save_path=str(out / "best"), log_path=str(out),
+                           deterministic=True, verbose=0)
+    # After a resume, best/ is replaced only by a model better than every earlier evaluation.
+    earlier = [row["mean_return"] for row in read_eval_curve(out)]
+    if earlier:
+        callback.best_mean_reward = max(earlier)
+    return callback
 
 
 EVAL_COLUMNS = ("timesteps", "wall_time_s", "mean_return", "std_return")

@@ -7,7 +7,9 @@ BrakePosture-v0:
   # One-step episodes: every env step is a whole episode (braking trial + crash, ~25 ms of a
   # core), so a rollout of n_envs x n_steps = 256 episodes is one batch of 256 bandit samples.
   n_envs: 32
-  n_timesteps: !!float 4e4
+  # Tuned (README "Tuning", run ppo2): a wide start (sigma 1 in action units) reaches the
+  # muscles that the optimum switches fully on or off; lr and clip sized for bandit updates.
+  n_timesteps: !!float 3.6e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 8
@@ -15,10 +17,10 @@ BrakePosture-v0:
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: !!float 1e-3
-  clip_range: 0.2
+  learning_rate: lin_3e-3
+  clip_range: 0.3
   ent_coef: 0.0
-  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+  policy_kwargs: "dict(log_std_init=0.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
 BrakeCrash-v0:
   # 100 Hz control, ~115 steps per episode; 32 rows stepped in one compiled call.

@@ -5,19 +5,23 @@
 
 BrakePosture-v0:
   # One-step episodes: Q(s, a) is the episode reward itself, a regression on the replay buffer.
+  # Tuned (README "Tuning", run sac3): one gradient step per episode, a small initial entropy
+  # bonus and a low entropy target, so the policy's noise does not push the mean away from the
+  # optimum, which lies on the braking and heel-distance constraints.
   n_envs: 16
-  n_timesteps: !!float 4e4
+  n_timesteps: !!float 2.4e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   buffer_size: 100000
   learning_starts: 256
   batch_size: 256
   train_freq: 1
-  gradient_steps: 8
-  learning_rate: !!float 1e-3
+  gradient_steps: 16
+  learning_rate: !!float 3e-3
   gamma: 0.99
   tau: 0.02
-  ent_coef: 'auto'
+  ent_coef: 'auto_0.1'
+  target_entropy: -18.0
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 BrakeCrash-v0:
