@@ -235,9 +235,13 @@ def test_console_script_json():
 
 
 def test_demo_runs_every_layer(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "demo"), "--n", "40"]) == 0
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--n", "40", "--ppo-steps", "64",
+                 "--cmaes-evaluations", "24"]) == 0
     out = capsys.readouterr().out
-    assert "1/3" in out and "2/3" in out and "3/3" in out
+    assert all(f"{k}/5" in out for k in range(1, 6))
+    for name in ("ppo", "random", "cmaes"):
+        assert (tmp_path / "demo" / f"eval-{name}" / "evaluation.md").exists()
+    assert (tmp_path / "demo" / "ppo" / "model.zip").exists()
     assert (tmp_path / "demo" / "trial.png").stat().st_size > 20_000
     assert (tmp_path / "demo" / "study" / "trials.parquet").exists()
     assert (tmp_path / "demo" / "study" / "report.md").exists()
