@@ -164,8 +164,13 @@ KINEMATIC_VARIABLES = (
         "small, a few kN (band drawn 0-5 kN; check model 4.7 kN)", (0.0, 5.0), None, ""),
     KinematicVariable(
         "max_penetration", "deepest penetration into a cabin surface", "mm", 1e3,
-        "none (model check: contacts are not passed through)", None, (-math.inf, 25.0),
+        "none (model check: contacts are not passed through); the feet follow the published "
+        "heel law, which reaches 25 mm at 173 N per element", None, (-math.inf, 25.0),
         "<= 25 mm"),
+    KinematicVariable(
+        "seat_penetration", "deepest penetration of a thigh or back element into the seat",
+        "mm", 1e3, "the cushions bottom out beyond their 20 mm travel", None,
+        (-math.inf, 25.0), "<= 25 mm"),
 )
 """The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6."""
 

@@ -141,7 +141,7 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_reference_deg: float = 83.8
+    ankle_reference_deg: float = 86.9
     """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
     ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
     (SPEC section 2's switch) measures from a foot in line with the shank; 0 takes the table
@@ -211,12 +211,21 @@ class ContactParams:
     """Posterior offset of the thigh elements from the thigh axis (m)."""
     thigh_stiffness: float = 657.12
     thigh_damping: float = 57.92
-    back_points: tuple[tuple[float, float], ...] = ((-0.168, 0.08), (-0.178, 0.40))
+    back_points: tuple[tuple[float, float], ...] = ((-0.198, 0.08), (-0.208, 0.40))
     """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
     4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
-    calibration (experiments/calibration) moved both 7.8 cm deeper."""
+    calibration (experiments/calibration) moved both 10.8 cm deeper."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
+    seat_cushion_travel: float = 0.020
+    """[default added, SPEC section 10] Penetration (m) of a seat-pan or seat-back element at
+    which the cushion bottoms out: the publication sized both cushions for "a total seat
+    deformation of 2 cm under full body weight".  Up to it the published linear law holds."""
+    seat_bottoming_ratio: float = 1000.0
+    """[default added, SPEC section 10] Stiffness of a bottomed cushion (beyond the travel) as a
+    multiple of the published cushion stiffness; its damping follows the publication's
+    critical-damping rule (times the square root of the ratio).  0 = the publication's linear
+    seat, through which a thigh sinks 70-140 mm in a crash."""
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
     """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
     contact that keeps the torso from passing through the thighs (restraints.md section 6)."""
@@ -234,8 +243,35 @@ class ContactParams:
     """Penetration (m) beyond which the compressed abdomen stiffens."""
     trunk_thigh_stop_stiffness: float = 150000.0
     """Added stiffness (N/m, per point and thigh) beyond the stop depth."""
+    knee_bolster: bool = False
+    """[optional, off] Knee-bolster contact: the front of each knee against
+    ``cabin.knee_bolster`` (the publication has none; restraints.md section 6)."""
+    knee_point_offset: float = 0.05
+    """Front of the knee beyond the knee joint along the thigh axis (m)."""
+    knee_bolster_stiffness: float = 120e3
+    """Per knee (N/m): restraints.md section 6 (a femur loading rate of about 250 N/ms at
+    knee impact, Rupp et al.).  The 4x unloading there is represented by the damping."""
+    knee_bolster_damping: float = 1000.0
+    """Per knee (N s/m): about 0.4 of critical for the 10 kg that a knee brings."""
+    steering_wheel: bool = False
+    """[optional, off] Chest against the steering-wheel/airbag plane ``cabin.steering_wheel``:
+    the 1992 Taurus had a standard driver airbag, the publication models belts only
+    (restraints.md sections 1.3 and 6).  Use it with a belt load limiter."""
+    chest_point: tuple[float, float] = (0.14, 0.33)
+    """Front of the chest that meets the airbag (HAT frame, m; restraints.md section 6)."""
+    airbag_stiffness: float = 40e3
+    """Airbag (N/m) until its force limit; 0 = a wheel without a bag (rim only)."""
+    airbag_force_limit: float = 4000.0
+    """Force (N) at which the vented bag levels off (driver airbags: a 3-5 kN plateau)."""
+    airbag_damping: float = 1500.0
+    """Airbag damping (N s/m, about 0.5 of critical on the HAT's mass): the vented bag
+    dissipates instead of throwing the torso back."""
+    wheel_rim_depth: float = 0.15
+    """Airbag crush (m) beyond which the chest meets the wheel rim."""
+    wheel_rim_stiffness: float = 400e3
+    """Wheel rim stiffness (N/m) beyond ``wheel_rim_depth`` (restraints.md section 6)."""
     friction: float = 1.0
-    friction_velocity: float = 0.166
+    friction_velocity: float = 0.210
     """[default -> calibrated] Regularisation velocity v0 of the friction law (m/s); SPEC
     section 4's default 0.05, calibrated (experiments/calibration) against Table 2."""
     velocity_smoothing: float = 1e-3
@@ -265,14 +301,27 @@ class BeltParams:
     """[default] The retractors lock at impact: before it the belts carry no force, at impact
     their rest length becomes the anchor-to-point distance plus this slack (m; 0 = snug, no
     pretension)."""
-    damping_ratio: float = 0.3
+    damping_ratio: float = 0.2
     """[default changed, SPEC section 10] Viscous webbing damping as a fraction of critical,
-    c = 2 zeta sqrt(k m_HAT), acting only while the belt is taut (the force stays >= 0), so a
-    stretched belt dissipates instead of throwing the torso back after the pulse
-    (restraints.md sections 1 and 6; 0 = the publication's lossless springs)."""
+    c = 2 zeta sqrt(k m_HAT), acting only while the belt carries load (the force stays >= 0)
+    (restraints.md section 6: zeta 0.2; 0 = the publication's lossless springs)."""
+    shoulder_load_limit: float = 0.0
+    """[optional, off] Shoulder-belt load limiter (N): above this force the retractor pays out
+    webbing, which is never recovered; 0 = none (a 1992 car: no limiter).  restraints.md
+    sections 1.3 and 6: 4 kN (Foret-Bruno et al. 1998), only together with
+    ``contacts.steering_wheel``: without it a limited belt lets the rigid HAT fold."""
+    unloading_ratio: float = 4.0
+    """[default changed, SPEC section 10] Webbing hysteresis: below its largest stretch so far
+    a belt unloads (and reloads) along a line this many times steeper than its loading line,
+    so it returns a quarter of the energy it stored and keeps a set of 3/4 of its largest
+    stretch, as webbing and a locked retractor do (restraints.md sections 1 and 6: 4, sweep
+    2-6); 1 = elastic unloading, the publication's springs.  Without it a belt stretched
+    0.3 m by the torso throws the body up and back after the pulse."""
 
 
 _SEAT_PAN_RISE = (0.48, 0.12)
+_KNEE_BOLSTER = ((0.052, 0.455), (-0.006, 0.647))
+_STEERING_WHEEL = ((-0.435, 0.505), (-0.266, 0.867))
 _SEAT_BACK_RISE = (0.275, 0.589)
 
 
@@ -286,19 +335,19 @@ class CabinParams:
     With SPEC section 5's bight (-0.88, 0.17) and seat back recline (25.03 deg) the numbers
     reproduce its segments: floorpan (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to
     (-0.40, 0.29), seat back to (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
-    experiments/calibration): the bight at (-0.808, 0.238), the pan at 13.0 deg, the back
-    reclined 24.5 deg.
+    experiments/calibration): the bight at (-0.799, 0.263), the pan at 12.5 deg, the back
+    reclined 25.7 deg.
     """
 
-    seat_bight: tuple[float, float] = (-0.808, 0.238)
+    seat_bight: tuple[float, float] = (-0.799, 0.263)
     """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m).
     SPEC section 5 has (-0.88, 0.17); calibrated (experiments/calibration) against Table 2."""
-    seat_pan_angle_deg: float = 13.0
+    seat_pan_angle_deg: float = 12.5
     """[default -> calibrated] Seat pan angle above horizontal, nose up (deg); SPEC section 5's
     segment gives 14.04."""
     seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
     """Seat pan length from the bight to the front edge (m)."""
-    seat_back_angle_deg: float = 24.5
+    seat_back_angle_deg: float = 25.7
     """[default -> calibrated] Seat back recline from vertical (deg); SPEC section 5's segment
     gives 25.03."""
     seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
@@ -312,6 +361,15 @@ class CabinParams:
     """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
     shared end point, so a point just beneath the concave corner still meets a surface."""
     seat_back_extension: float = 0.25
+    knee_bolster: tuple[tuple[float, float], tuple[float, float]] = _KNEE_BOLSTER
+    """[optional] Knee bolster (lower instrument panel), lower to upper end (m; normal toward
+    the occupant): 0.20 m ahead of the relaxed driver's knees along the thigh (drivers' knees
+    sit about 200 mm from the bolster, Atkinson et al. 2009, restraints.md section 6)."""
+    steering_wheel: tuple[tuple[float, float], tuple[float, float]] = _STEERING_WHEEL
+    """[optional] Steering-wheel/airbag plane, lower to upper end (m): normal to a column
+    25 deg above horizontal, 0.27 m ahead of the relaxed driver's chest point (NHTSA's advice
+    of at least 25 cm, restraints.md section 6), from 0.10 m below to 0.30 m above the chest's
+    foot point (the bag; its lower edge stays clear of the thighs)."""
     """The seat back acts this far (m) below the bight along its own line: the seat is a solid
     block there, so a back point that reclines past the bight meets it instead of passing
     under the seat pan (only the back's contact points act against the seat back)."""
@@ -479,22 +537,25 @@ class ModelParams:
 RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     "hardin2004": {
-        "belts": {"damping_ratio": 0.0, "lap_stiffness": 0.0, "shoulder_stiffness": 0.0},
+        "belts": {"damping_ratio": 0.0, "unloading_ratio": 1.0, "lap_stiffness": 0.0,
+                  "shoulder_stiffness": 0.0},
         "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
-                     "trunk_thigh_stop_stiffness": 0.0},
+                     "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0},
     },
     "realistic1992": {
-        "belts": {"lap_stiffness": 100e3, "shoulder_stiffness": 50e3, "damping_ratio": 0.3},
+        "belts": {"lap_stiffness": 100e3, "shoulder_stiffness": 50e3},
     },
 }
 """Named restraint sets (parameter overrides applied by :meth:`ModelParams.with_restraints`):
 
 - ``default``: the publication's belt stiffness (15 % and 100 % elongation at 11,120 N) with
-  webbing damping while taut and the trunk-thigh contact (SPEC section 10).
-- ``hardin2004``: the publication's lossless springs, no trunk-thigh contact (SPEC section 4).
+  webbing hysteresis and damping, the trunk-thigh contact and seat cushions that bottom out
+  beyond their 2 cm travel (SPEC section 10).
+- ``hardin2004``: the publication's lossless springs, no trunk-thigh contact, linear seat
+  cushions without bottoming (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
-  50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with damping and the contact.
-  restraints.md's hysteretic unloading is represented by the damping alone (no unloading state).
+  50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
+  damping, contact and cushions.
 """
 
 
@@ -625,7 +686,8 @@ def _validate(p: ModelParams) -> None:
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
-    for attr in ("trunk_thigh_offset", "trunk_thigh_stiffness", "trunk_thigh_damping",
+    for attr in ("seat_cushion_travel", "seat_bottoming_ratio", "trunk_thigh_offset",
+                 "trunk_thigh_stiffness", "trunk_thigh_damping",
                  "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
     if len(c.trunk_thigh_range) != 2 or not 0.0 <= c.trunk_thigh_range[0] < \
@@ -639,11 +701,23 @@ def _validate(p: ModelParams) -> None:
     be = p.belts
     for attr in ("lap_strain_at_reference", "shoulder_strain_at_reference", "reference_force"):
         positive(f"belts.{attr}", getattr(be, attr))
+    if p.belts.unloading_ratio < 1.0:
+        raise ValueError("belts.unloading_ratio must be >= 1 (1 = elastic unloading), got "
+                         f"{p.belts.unloading_ratio!r}")
     for attr in ("slack", "damping_ratio", "lap_stiffness", "shoulder_stiffness"):
         non_negative(f"belts.{attr}", getattr(be, attr))
     cab = p.cabin
     non_negative("cabin.junction_margin", cab.junction_margin)
     non_negative("cabin.seat_back_extension", cab.seat_back_extension)
+    for name in ("knee_bolster", "steering_wheel"):
+        segment = getattr(cab, name)
+        if len(segment) != 2 or any(len(end) != 2 for end in segment):
+            raise ValueError(f"cabin.{name} must be ((x0, y0), (x1, y1)), got {segment!r}")
+    for attr in ("knee_point_offset", "knee_bolster_stiffness", "knee_bolster_damping",
+                 "airbag_stiffness", "airbag_force_limit", "airbag_damping", "wheel_rim_depth",
+                 "wheel_rim_stiffness"):
+        non_negative(f"contacts.{attr}", getattr(c, attr))
+    non_negative("belts.shoulder_load_limit", be.shoulder_load_limit)
     for attr in ("seat_pan_length", "seat_back_length", "toepan_length", "floorpan_length"):
         positive(f"cabin.{attr}", getattr(cab, attr))
     for attr, low, high in (("seat_pan_angle_deg", -30.0, 45.0),

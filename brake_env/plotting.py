@@ -23,7 +23,15 @@ from matplotlib.figure import Figure
 
 from brake_env.injury import DORSIFLEXION_INJURY_DEG
 from brake_env.model.body import N_COORDS, segment_points
-from brake_env.model.cabin import SURF_AX, SURF_AY, SURF_LENGTH, SURF_TX, SURF_TY, surface_table
+from brake_env.model.cabin import (
+    SURF_AX,
+    SURF_AY,
+    SURF_LENGTH,
+    SURF_TX,
+    SURF_TY,
+    surface_enabled,
+    surface_table,
+)
 from brake_env.params import ModelParams
 
 SURFACE_COLOR = "0.55"
@@ -55,11 +63,14 @@ def _hat_point(q: np.ndarray, point: tuple[float, float]) -> np.ndarray:
 
 def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE_COLOR,
                label: bool = True) -> list:
-    """Draw the floorpan, toepan, seat pan and seat back as thick grey lines and the belt anchors
-    as markers; returns the artists."""
+    """Draw the floorpan, toepan, seat pan, seat back and the optional restraints that are on
+    (knee bolster, steering wheel) as thick grey lines and the belt anchors as markers; returns
+    the artists."""
     params = params or ModelParams()
     artists = []
     for k, row in enumerate(surface_table(params)):
+        if not surface_enabled(params, k):
+            continue
         ax0, ay0 = row[SURF_AX], row[SURF_AY]
         bx, by = ax0 + row[SURF_TX] * row[SURF_LENGTH], ay0 + row[SURF_TY] * row[SURF_LENGTH]
         artists += ax.plot([ax0, bx], [ay0, by], color=color, lw=6, solid_capstyle="round",

@@ -314,7 +314,7 @@ def test_heel_distance_to_the_toepan():
 def test_belt_force_tension_only():
     # anchor at the origin, body point at (3, 4) at rest: length 5
     def belt(px, py, ax, ay, rest, k, vx=0.0, vy=0.0, c=0.0):
-        return belt_force(px, py, vx, vy, ax, ay, rest, k, c)
+        return belt_force(px, py, vx, vy, ax, ay, rest, 0.0, k, 1.0, c, 0.0)[:3]
 
     fx, fy, tension = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
     assert tension == pytest.approx(100.0 * (5 - 4), rel=1e-14)
@@ -334,6 +334,27 @@ def test_belt_force_tension_only():
     _, _, t_paying_back = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, -3.6, -4.8, 50.0)
     assert t_paying_back == 0.0
     assert belt(3.0, 4.0, 0.0, 0.0, 5.5, 100.0, 3.6, 4.8, 50.0) == (0.0, 0.0, 0.0)
+
+
+def test_belt_hysteresis_by_hand():
+    """Below its largest stretch e_max the belt follows T = k e_max - r k (e_max - e): with
+    k = 100 N/m, r = 4, e_max = 1 m it carries 100 N at e = 1, 60 N at 0.9, 0 from 0.75 down,
+    and above e_max it is back on the loading line T = k e."""
+    def tension(stretch, max_stretch, ratio=4.0, rate=0.0, c=0.0):
+        return belt_force(3.0 + stretch, 0.0, rate, 0.0, 0.0, 0.0, 3.0, max_stretch, 100.0,
+                          ratio, c, 0.0)
+
+    assert tension(1.0, 1.0)[2] == pytest.approx(100.0, rel=1e-14)
+    assert tension(0.9, 1.0)[2] == pytest.approx(60.0, rel=1e-12)
+    assert tension(0.8, 1.0)[2] == pytest.approx(20.0, rel=1e-12)
+    assert tension(0.75, 1.0)[:3] == (0.0, 0.0, 0.0)
+    assert tension(0.5, 1.0)[:3] == (0.0, 0.0, 0.0)
+    assert tension(1.2, 1.0)[2] == pytest.approx(120.0, rel=1e-14)
+    assert tension(0.9, 1.0, ratio=1.0)[2] == pytest.approx(90.0, rel=1e-14)   # elastic
+    assert tension(0.9, 1.0)[3] == pytest.approx(0.9, rel=1e-14)               # the stretch
+    # damping only while the webbing carries load: not in the residual set
+    assert tension(0.5, 1.0, rate=1.0, c=50.0)[2] == 0.0
+    assert tension(0.9, 1.0, rate=1.0, c=50.0)[2] == pytest.approx(110.0, rel=1e-12)
 
 
 def test_belt_strain_definition_in_the_state_derivative():
@@ -357,7 +378,7 @@ def test_belt_strain_definition_in_the_state_derivative():
     u = np.full(6, 0.005)
     _, free, ok = evaluate(y, u, params)
     assert ok and free[D_LAP] == 0.0 and free[D_SHOULDER] == 0.0
-    _, locked, ok = evaluate(y, u, params, belt_rest=(lap_len / 1.15, sh_len / 2.0))
+    _, locked, ok = evaluate(y, u, params, belt_state=(lap_len / 1.15, sh_len / 2.0))
     assert ok
     assert locked[D_LAP] == pytest.approx(11120.0, rel=1e-9)
     assert locked[D_SHOULDER] == pytest.approx(11120.0, rel=1e-9)
@@ -365,7 +386,7 @@ def test_belt_strain_definition_in_the_state_derivative():
     assert locked[D_EXT_X] - free[D_EXT_X] == pytest.approx(belt[0], rel=1e-9)
     assert locked[D_EXT_Y] - free[D_EXT_Y] == pytest.approx(belt[1], rel=1e-9)
     # rest length above the current length: slack belts carry nothing
-    _, slack, _ = evaluate(y, u, params, belt_rest=(lap_len * 1.01, sh_len * 1.01))
+    _, slack, _ = evaluate(y, u, params, belt_state=(lap_len * 1.01, sh_len * 1.01))
     assert slack[D_LAP] == 0.0 and slack[D_SHOULDER] == 0.0
 
 
@@ -421,7 +442,7 @@ def test_element_layout():
     # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
     # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
     # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it)
-    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.178, 0.40), (-0.168, 0.08)]
+    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.208, 0.40), (-0.198, 0.08)]
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
     assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)

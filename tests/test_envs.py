@@ -28,6 +28,7 @@ from brake_env.simulator.derivative import (
     D_LAP,
     D_MUSCLE,
     D_PENETRATION,
+    D_SEAT_PENETRATION,
     D_REAR_X,
     D_REAR_Y,
     D_SHANK_UX,
@@ -490,29 +491,38 @@ def hat_point(state: np.ndarray, local: tuple[float, float]) -> tuple[np.ndarray
     return state[:, 0:2] + r, vel
 
 
-def restraint_forces_by_hand(state: np.ndarray, belt_rest: np.ndarray,
-                             params: ModelParams) -> np.ndarray:
+def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray,
+                             params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
-    4 and 10 written out: a belt is tension-only, T = k (L - L0) + c dL/dt while L > L0 with
-    k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped at T >= 0; each trunk point
-    presses on the upper surface of each thigh (offset anterior of the thigh axis, within the
-    range along it from the hip, at most 3 offsets deep) with max(0, k p + c p_dot), stiffened
-    beyond the stop depth."""
+    4 and 10 written out, and (n, 2) where the belt values are exact: a belt is tension-only,
+    T = k (L - L0) + c dL/dt on its loading line (L - L0 rising through a new largest stretch
+    of the recorded samples) with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped
+    at T >= 0; below it the belt unloads along a steeper line from a largest stretch that the
+    samples need not contain, so there T is only bounded by the loading line's value (NaN).
+    Each trunk point presses on the upper surface of each thigh (offset anterior of the thigh
+    axis, within the range along it from the hip, at most 3 offsets deep) with
+    max(0, k p + c p_dot), stiffened beyond the stop depth."""
     b, c = params.belts, params.contacts
     out = np.zeros((len(state), 3))
+    exact = np.zeros((len(state), 2), dtype=bool)
     for col, (anchor, point, strain, rest) in enumerate((
-            (b.lap_anchor, b.lap_point, b.lap_strain_at_reference, belt_rest[0]),
+            (b.lap_anchor, b.lap_point, b.lap_strain_at_reference, belt_state[0]),
             (b.shoulder_anchor, b.shoulder_point, b.shoulder_strain_at_reference,
-             belt_rest[1]))):
+             belt_state[1]))):
         pos, vel = hat_point(state, point)
         d = np.asarray(anchor) - pos
         length = np.hypot(d[:, 0], d[:, 1])
         k = b.reference_force / (strain * rest)
         damping = 2.0 * b.damping_ratio * math.sqrt(k * params.body.hat.mass)
         rate = -np.sum(d * vel, axis=1) / length                   # dL/dt
-        tension = k * (length - rest) + damping * rate
-        out[:, col] = np.where((length > rest) & (tension > 0.0), tension, 0.0)
-    offset = c.trunk_thigh_offset
+        stretch = length - rest
+        tension = k * stretch + damping * rate
+        out[:, col] = np.where((stretch > 0.0) & (tension > 0.0), tension, 0.0)
+        # loading for sure where the stretch rises through the sample to a new maximum
+        before = np.concatenate([[0.0], np.maximum.accumulate(np.maximum(stretch, 0.0))[:-1]])
+        rising = np.concatenate([stretch[1:] >= stretch[:-1], [False]])
+        exact[:, col] = (stretch >= before) & rising
+        offset = c.trunk_thigh_offset
     for local in c.trunk_points:
         pos, vel = hat_point(state, local)
         for hip_coord in (3, 6):
@@ -530,7 +540,7 @@ def restraint_forces_by_hand(state: np.ndarray, belt_rest: np.ndarray,
             on = ((p > 0.0) & (p <= 3.0 * offset) & (along >= c.trunk_thigh_range[0])
                   & (along <= c.trunk_thigh_range[1]) & (force > 0.0))
             out[:, 2] += np.where(on, force, 0.0)
-    return out
+    return out, exact
 
 
 def test_crash_running_peaks_bound_the_recorded_crash_states():
@@ -588,13 +598,19 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
             impact = rows.impact_state[0][None, :]
             chest = hat_point(state, params.belts.shoulder_point)[0][:, 0]
             chest_at_impact = hat_point(impact, params.belts.shoulder_point)[0][0, 0]
-            restraints = restraint_forces_by_hand(state, rows.belt_rest[0], params)
-            np.testing.assert_allclose(restraints, diag[:, [D_LAP, D_SHOULDER, D_TRUNK_THIGH]],
-                                       rtol=1e-9, atol=1e-6)
+            restraints, exact = restraint_forces_by_hand(state, rows.belt_state[0], params)
+            simulated = diag[:, [D_LAP, D_SHOULDER, D_TRUNK_THIGH]]
+            np.testing.assert_allclose(restraints[:, 2], simulated[:, 2], rtol=1e-9, atol=1e-6)
+            for col in range(2):
+                np.testing.assert_allclose(restraints[exact[:, col], col],
+                                           simulated[exact[:, col], col], rtol=1e-9, atol=1e-6)
+                assert np.all(simulated[:, col] <= restraints[:, col] * (1 + 1e-9) + 1e-6)
+            restraints[:, :2] = np.where(exact, restraints[:, :2], simulated[:, :2])
             by_hand = np.column_stack([
                 forces, -np.degrees(state[:, 2]), state[:, 0] - impact[0, 0],
                 chest - chest_at_impact, restraints,
-                diag[:, D_PENETRATION]])      # deepest element, checked by test_seated/contacts
+                diag[:, D_PENETRATION],       # deepest elements, checked by test_seated/contacts
+                diag[:, D_SEAT_PENETRATION]])
             assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))

@@ -309,9 +309,9 @@ def test_posture_any_action_keeps_the_trial_finite(action, seed):
     assert t.braking_status[0] == 0 and t.crash_status[0] == 0 and t.crashed[0]
     assert not info["unstable"]
     for array in (t.state[0], t.impact_state[0], t.impact_diagnostics[0], t.peaks[0],
-                  t.belt_rest[0]):
+                  t.belt_state[0]):
         assert np.all(np.isfinite(array))
-    assert np.all(t.peaks[0, :4] >= 0.0) and np.all(t.belt_rest[0] > 0.0)
+    assert np.all(t.peaks[0, :4] >= 0.0) and np.all(t.belt_state[0] > 0.0)
     np.testing.assert_array_equal(t.stimulation[0], np.maximum(stimulation(action), U_MIN))
     assert math.isfinite(reward)
     terms = {name: info[f"reward_{name}"] for name in POSTURE_TERMS}

@@ -350,7 +350,7 @@ def test_muscle_defaults_match_spec_table_1():
     assert m.see_strain_at_max_force == 0.04
     # [default -> calibrated] SPEC section 2's +90 deg switch became an angle, calibrated
     # against Table 2 (SPEC section 10)
-    assert m.ankle_reference_deg == 83.8 and m.activation_dynamics is True
+    assert m.ankle_reference_deg == 86.9 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -366,18 +366,23 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] back-contact depth and friction v0 (SPEC section 10; SPEC section
     # 4 had (-0.09, 0.08), (-0.10, 0.40) and 0.05 m/s); the published stiffness, damping and
     # friction coefficient stay
-    assert c.back_points == ((-0.168, 0.08), (-0.178, 0.40))
+    assert c.back_points == ((-0.198, 0.08), (-0.208, 0.40))
     assert (c.back_stiffness, c.back_damping) == (19715.0, 1737.5)
-    assert (c.friction, c.friction_velocity) == (1.0, 0.166)
+    assert (c.friction, c.friction_velocity) == (1.0, 0.210)
     b = p.belts
     assert (b.lap_anchor, b.shoulder_anchor) == ((-0.95, 0.10), (-1.10, 0.95))
     assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.11, 0.30))
     assert (b.lap_strain_at_reference, b.shoulder_strain_at_reference) == (0.15, 1.00)
     assert b.reference_force == 11120.0 and b.slack == 0.0
-    # [default changed] webbing damping while taut (SPEC section 10); the stiffness stays the
-    # publication's (derived from the elongations, no override)
-    assert b.damping_ratio == 0.3 and (b.lap_stiffness, b.shoulder_stiffness) == (0.0, 0.0)
+    # [default changed] webbing hysteresis and damping (SPEC section 10, restraints.md section
+    # 6); the stiffness stays the publication's (derived from the elongations, no override)
+    assert (b.damping_ratio, b.unloading_ratio) == (0.2, 4.0)
+    assert (b.lap_stiffness, b.shoulder_stiffness) == (0.0, 0.0)
+    # [default added] seat cushions bottom out beyond the publication's 2 cm
+    assert (c.seat_cushion_travel, c.seat_bottoming_ratio) == (0.020, 1000.0)
     lossless = p.with_restraints("hardin2004").belts
+    assert lossless.unloading_ratio == 1.0
+    assert p.with_restraints("hardin2004").contacts.seat_bottoming_ratio == 0.0
     assert lossless.damping_ratio == 0.0 and (lossless.lap_stiffness,
                                               lossless.shoulder_stiffness) == (0.0, 0.0)
     assert (lossless.lap_strain_at_reference, lossless.shoulder_strain_at_reference,
@@ -385,8 +390,8 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] cabin placement and recline (SPEC section 10): SPEC section 5 has
     # the bight at (-0.88, 0.17) and the seat back 25 deg from vertical
     cab = p.cabin
-    assert cab.seat_bight == (-0.808, 0.238) and cab.seat_back_angle_deg == 24.5
-    assert cab.seat_pan_angle_deg == 13.0
+    assert cab.seat_bight == (-0.799, 0.263) and cab.seat_back_angle_deg == 25.7
+    assert cab.seat_pan_angle_deg == 12.5
     assert cab.seat_pan_length == pytest.approx(math.hypot(0.48, 0.12), rel=1e-15)
     assert cab.seat_back_length == pytest.approx(math.hypot(0.275, 0.589), rel=1e-15)
     assert (cab.toepan_angle_deg, cab.floorpan_length) == (45.0, 0.60)

@@ -226,6 +226,8 @@ def _synthetic_trials() -> pd.DataFrame:
         "trunk_thigh_force": [2000.0] * 8,
         # <= 25 mm: 8 of 8, passes
         "max_penetration": [0.001] * 7 + [0.024],
+        # <= 25 mm: 7 of 8 -> 87.5 %, fails
+        "seat_penetration": [0.001] * 7 + [0.026],
     }
     for name, values in kin.items():
         cols[name] = np.r_[values, nan2]
@@ -287,12 +289,13 @@ def test_fidelity_tables_by_hand():
 
     checks = tables["kinematic_checks"].set_index("variable")
     assert list(checks.index) == ["torso_pitch", "hip_excursion", "shoulder_belt_force",
-                                  "max_penetration"]
-    assert list(checks["n"]) == [ACCEPTED] * 4
+                                  "max_penetration", "seat_penetration"]
+    assert list(checks["n"]) == [ACCEPTED] * 5
     for name, fraction, passed in (("torso_pitch", 6 / 8, False),
                                    ("hip_excursion", 7 / 8, False),
                                    ("shoulder_belt_force", 1.0, True),
-                                   ("max_penetration", 1.0, True)):
+                                   ("max_penetration", 1.0, True),
+                                   ("seat_penetration", 7 / 8, False)):
         assert checks.loc[name, "fraction"] == pytest.approx(fraction), name
         assert _flag(checks.loc[name, "passed"]) is passed, name
 

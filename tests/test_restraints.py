@@ -1,6 +1,7 @@
-"""Restraints and body contacts that hold a torso (SPEC section 10, restraints.md): damped belts
-dissipate, the hardin2004 preset keeps the publication's lossless springs, and the trunk-thigh
-contact keeps the HAT from passing through the thighs."""
+"""Restraints and body contacts that hold a torso (SPEC section 10, restraints.md): damped,
+hysteretic belts dissipate, the hardin2004 preset keeps the publication's lossless springs and
+linear seat, seat cushions bottom out, and the trunk-thigh contact keeps the HAT from passing
+through the thighs."""
 
 from __future__ import annotations
 
@@ -17,19 +18,21 @@ from brake_env.simulator.derivative import DIAG_NAMES, compile_model
 HAT_MASS = 0.678 * 76.6
 
 
-def _cycle_work(stiffness: float, damping: float) -> tuple[float, float]:
+def _cycle_work(stiffness: float, damping: float, unloading_ratio: float = 1.0
+                ) -> tuple[float, float]:
     """Work (J) done on a belt stretched by 0.1 m at 1 m/s and released at the same speed:
     (stored while loading, returned while unloading), by the trapezoidal rule."""
     rest = 0.5
     steps = 2000
     stretch = np.linspace(0.0, 0.1, steps)
 
-    def tension(e: float, rate: float) -> float:
+    def tension(e: float, rate: float, max_stretch: float) -> float:
         # point on the x axis, anchor at the origin, moving away (rate > 0) or back
-        return belt_force(rest + e, 0.0, rate, 0.0, 0.0, 0.0, rest, stiffness, damping)[2]
+        return belt_force(rest + e, 0.0, rate, 0.0, 0.0, 0.0, rest, max_stretch, stiffness,
+                          unloading_ratio, damping, 0.0)[2]
 
-    loading = [tension(e, 1.0) for e in stretch]
-    unloading = [tension(e, -1.0) for e in stretch]
+    loading = [tension(e, 1.0, e) for e in stretch]
+    unloading = [tension(e, -1.0, 0.1) for e in stretch]
     return float(np.trapezoid(loading, stretch)), float(np.trapezoid(unloading, stretch))
 
 
@@ -45,10 +48,49 @@ def test_damped_belt_returns_less_energy_than_it_stored():
     assert lossless_out == pytest.approx(lossless_in, rel=1e-12)
 
 
+def test_hysteretic_belt_returns_a_quarter_of_what_it_stored():
+    k = 23000.0
+    stored, returned = _cycle_work(k, 0.0, unloading_ratio=4.0)
+    spring = 0.5 * k * 0.1 ** 2
+    assert stored == pytest.approx(spring, rel=1e-6)
+    # unloading line from (0.1, k 0.1) to (0.075, 0): a triangle of a quarter of the area
+    assert returned == pytest.approx(spring / 4.0, rel=1e-3)
+    default = ModelParams().belts
+    assert default.unloading_ratio == 4.0 and default.damping_ratio == 0.2
+    _, with_damping = _cycle_work(k, 2.0 * 0.2 * math.sqrt(k * HAT_MASS), 4.0)
+    assert with_damping < returned
+
+
+def test_belt_history_is_advanced_in_a_crash():
+    """The largest stretch that the integrator keeps is the largest stretch of the recording
+    (the history variable moves with every accepted step, never down)."""
+    from brake_env.simulator.batch import CRASH_ALWAYS, trial_rows
+    from brake_env.simulator.trial import trial_setup
+
+    setup = trial_setup(ModelParams(), None)
+    trials = setup.allocate(1, record=True)
+    trials.stimulation[0] = [0.2, 0.1, 0.1, 0.6, 0.3, 0.3]
+    trial_rows(np.zeros(1, dtype=np.int64), trials, setup.seated, setup.model, setup.protocol,
+               CRASH_ALWAYS)
+    n = trials.record_count[0]
+    start = trials.record_impact[0]
+    stretch = trials.record_diagnostics[0, start:n, DIAG_NAMES.index("shoulder_belt_stretch")]
+    assert stretch.max() > 0.1                       # the torso stretches the soft belt
+    assert trials.belt_state[0, 3] == pytest.approx(stretch.max(), rel=0.02)
+    assert trials.belt_state[0, 3] >= stretch.max()
+    # after the peak the recorded force lies below the loading line k e: the belt unloads
+    force = trials.record_diagnostics[0, start:n, DIAG_NAMES.index("shoulder_belt_force")]
+    k = 11120.0 / trials.belt_state[0, 1]
+    late = slice(int(np.argmax(stretch)) + 5, None)
+    assert np.all(force[late] <= k * np.maximum(stretch[late], 0.0) + 1e-6)
+    assert np.any(force[late] < 0.9 * k * stretch[late])
+
+
 def test_hardin2004_preset_is_the_publications_lossless_spring():
     params = ModelParams().with_restraints("hardin2004")
-    assert params.belts.damping_ratio == 0.0
+    assert params.belts.damping_ratio == 0.0 and params.belts.unloading_ratio == 1.0
     assert params.contacts.trunk_thigh_stiffness == 0.0
+    assert params.contacts.seat_bottoming_ratio == 0.0
     model = compile_model(params)
     assert model.trunk_points.shape == (0, 2)
     # the state derivative's belt law: k = 11120 / (strain L0), F = k (L - L0), no rate term
@@ -62,9 +104,12 @@ def test_hardin2004_preset_is_the_publications_lossless_spring():
                       y[1] + math.sin(th) * 0.11 + math.cos(th) * 0.30])
     length = float(np.linalg.norm(np.array([-1.10, 0.95]) - point))
     rest = length / 1.5
-    _, diag, ok = evaluate(y, np.full(6, 0.005), params, belt_rest=(0.0, rest))
-    assert ok and diag[D_LAP] == 0.0
-    assert diag[D_SHOULDER] == pytest.approx(11120.0 / (1.0 * rest) * (length - rest), rel=1e-12)
+    # a larger past stretch changes nothing: the publication's spring unloads elastically
+    for past in (0.0, 2.0 * (length - rest)):
+        _, diag, ok = evaluate(y, np.full(6, 0.005), params, belt_state=(0.0, rest, 0.0, past))
+        assert ok and diag[D_LAP] == 0.0
+        assert diag[D_SHOULDER] == pytest.approx(11120.0 / (1.0 * rest) * (length - rest),
+                                                 rel=1e-12)
 
 
 def test_presets_are_named_and_unknown_ones_refused():
@@ -112,3 +157,77 @@ def test_trunk_thigh_contact_is_off_while_seated_and_bears_load_in_the_crash():
     force = result.record["trunk_thigh_force"]
     assert np.all(force[:result.record.impact_index] == 0.0)
     assert result.peaks["trunk_thigh_force"] > 500.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Optional restraints (off by default): load limiter, knee bolster, steering wheel/airbag
+
+
+def test_load_limiter_pays_out_at_its_force_and_never_recovers_it():
+    """k = 100 N/m, limit 50 N: loading to e = 1 m saturates at 50 N; unloading with r = 4
+    starts from the limit, T = 50 - 400 (1 - e), slack from e = 0.875 m down."""
+    def tension(stretch, max_stretch, limit=50.0):
+        return belt_force(3.0 + stretch, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, max_stretch, 100.0, 4.0,
+                          0.0, limit)[2]
+
+    assert tension(0.3, 0.3) == pytest.approx(30.0, rel=1e-14)
+    assert tension(1.0, 1.0) == 50.0
+    assert tension(0.95, 1.0) == pytest.approx(30.0, rel=1e-12)
+    assert tension(0.875, 1.0) == 0.0
+    assert tension(1.0, 1.0, limit=0.0) == pytest.approx(100.0, rel=1e-14)   # no limiter
+    off = ModelParams()
+    assert off.belts.shoulder_load_limit == 0.0
+    assert not off.contacts.knee_bolster and not off.contacts.steering_wheel
+
+
+def test_airbag_law_by_hand():
+    from brake_env.model.contacts import LAW_AIRBAG, normal_force
+
+    law = (40e3, 1500.0, 4000.0, 0.15, 400e3)
+    assert normal_force(LAW_AIRBAG, 0.05, 0.0, *law, 1e-3)[0] == pytest.approx(2000.0)
+    assert normal_force(LAW_AIRBAG, 0.12, 0.0, *law, 1e-3)[0] == pytest.approx(4000.0)
+    assert normal_force(LAW_AIRBAG, 0.12, 2.0, *law, 1e-3) == pytest.approx((7000.0, 1500.0))
+    assert normal_force(LAW_AIRBAG, 0.17, 0.0, *law, 1e-3)[0] == pytest.approx(
+        4000.0 + 400e3 * 0.02)
+    assert normal_force(LAW_AIRBAG, 0.01, -1.0, *law, 1e-3) == (0.0, 0.0)   # vented: no pull
+
+
+def _gap_to(params, segment, point):
+    (ax, ay), (bx, by) = segment
+    length = math.hypot(bx - ax, by - ay)
+    nx, ny = -(by - ay) / length, (bx - ax) / length
+    return (point[0] - ax) * nx + (point[1] - ay) * ny
+
+
+def test_optional_restraints_sit_where_their_sources_put_them():
+    """At rest the knees are 0.20 m from the bolster along its normal and the chest point
+    0.27 m from the wheel plane (restraints.md section 6), and nothing touches them."""
+    from brake_env.model.body import segment_points
+    from brake_env.simulator.seated import seated_state
+
+    params = ModelParams()
+    y = seated_state(params)
+    pts = segment_points(y[:9], params)
+    thigh = pts["knee_r"] - pts["hip"]
+    knee_front = pts["knee_r"] + params.contacts.knee_point_offset * thigh / np.linalg.norm(thigh)
+    assert _gap_to(params, params.cabin.knee_bolster, knee_front) == pytest.approx(0.20, abs=0.02)
+    c, s = math.cos(y[2]), math.sin(y[2])
+    cx, cy = params.contacts.chest_point
+    chest = y[:2] + np.array([c * cx - s * cy, s * cx + c * cy])
+    assert _gap_to(params, params.cabin.steering_wheel, chest) == pytest.approx(0.27, abs=0.02)
+
+
+def test_airbag_holds_the_torso_that_a_load_limiter_lets_go():
+    """A 4 kN shoulder-belt limiter alone lets the torso pitch and the chest travel further;
+    the airbag takes over (restraints.md section 5): less pitch and chest excursion, the
+    belt never above its limit, and the bag's force reported as no contact penetration."""
+    stim = [0.2, 0.1, 0.1, 0.6, 0.3, 0.3]
+    limited = ModelParams().replace(belts={"shoulder_load_limit": 4000.0})
+    with_bag = limited.replace(contacts={"steering_wheel": True, "knee_bolster": True})
+    alone = simulate_trial(stim, params=limited).peaks
+    bag = simulate_trial(stim, params=with_bag).peaks
+    assert alone["shoulder_belt_force"] <= 4000.0 * 1.001
+    assert bag["shoulder_belt_force"] <= 4000.0 * 1.001
+    assert bag["chest_excursion"] < alone["chest_excursion"] - 0.02
+    assert bag["torso_pitch"] < alone["torso_pitch"] - 5.0
+    assert bag["max_penetration"] < 0.1

@@ -48,6 +48,9 @@ def cabin_surfaces(cabin):
         # from the top down to the bight, so the normal points forward
         "seat_back": ((bx - cabin.seat_back_length * math.sin(back),
                        by + cabin.seat_back_length * math.cos(back)), (bx, by)),
+        # the optional restraints are given as segments
+        "knee_bolster": cabin.knee_bolster,
+        "steering_wheel": cabin.steering_wheel,
     }
 
 
@@ -57,7 +60,8 @@ def cabin_extents(cabin):
     acts ``seat_back_extension`` below the bight (the seat is a solid block there)."""
     m = cabin.junction_margin
     return {"floorpan": (0.0, m), "toepan": (m, 0.0), "seat_pan": (m, 0.0),
-            "seat_back": (0.0, max(m, cabin.seat_back_extension))}
+            "seat_back": (0.0, max(m, cabin.seat_back_extension)), "knee_bolster": (0.0, 0.0),
+            "steering_wheel": (0.0, 0.0)}
 
 
 CABIN = ModelParams().cabin
@@ -176,13 +180,32 @@ def smooth_signed_power(v, e, vs=1e-3):
     return math.copysign(value, v) if v != 0 else 0.0
 
 
+CUSHION_TRAVEL = 0.020
+BOTTOMING_RATIO = 1000.0
+BOTTOMING_WIDTH = 0.003
+
+
+def bottomed_cushion(k, c, p, p_dot):
+    """What a seat cushion adds beyond its 20 mm travel (SPEC section 10): stiffness ratio x k
+    and damping sqrt(ratio) x c, phased in linearly over the first 3 mm of excess (so the
+    force's slope and the damping rise from zero there)."""
+    excess = p - CUSHION_TRAVEL
+    if excess <= 0.0:
+        return 0.0
+    share = min(excess / BOTTOMING_WIDTH, 1.0)
+    stiff = BOTTOMING_RATIO * k
+    spring = (0.5 * stiff * excess * share if share < 1.0
+              else stiff * (excess - 0.5 * BOTTOMING_WIDTH))
+    return spring + math.sqrt(BOTTOMING_RATIO) * c * share * p_dot
+
+
 def normal_law(law, p, p_dot):
     if law == "foot":
         f = 8839 * p**1.066 + 376.8 * p**0.4456 * smooth_signed_power(p_dot, 0.3896)
     elif law == "thigh":
-        f = 657.12 * p + 57.92 * p_dot
+        f = 657.12 * p + 57.92 * p_dot + bottomed_cushion(657.12, 57.92, p, p_dot)
     else:
-        f = 19715.0 * p + 1737.5 * p_dot
+        f = 19715.0 * p + 1737.5 * p_dot + bottomed_cushion(19715.0, 1737.5, p, p_dot)
     return max(f, 0.0)
 
 
@@ -264,16 +287,18 @@ def test_nothing_passes_through_a_surface(seated):
     msg = f"{describe(y)}; max foot/back {max(foot_back):.4f} m, seat {max(seat):.4f} m"
     print("\n" + msg)
     assert max(foot_back) < 0.02, msg
-    # The seat pan carries most of the weight (about 720 N) on 60 linear elements of
-    # 657.12 N/m: the loaded elements sink 720 / (60 * 657.12) = 1.8 cm on average, more at
-    # the hip end. 5 cm is a seat cushion's compression, not a thigh through the seat.
-    assert max(seat) < 0.05, msg
+    # The seat pan carries most of the weight (about 720 N) on 60 elements of 657.12 N/m: the
+    # loaded elements would sink 720 / (60 * 657.12) = 1.8 cm on average, more at the hip end,
+    # where the cushion bottoms out beyond 2 cm.
+    assert max(seat) < 0.025, msg
     # landmarks and the segment axes against every surface within its extent
     phi, origin = segment_frames(q)
     landmarks = {"heel_r": world(q, 3, *HEEL), "toe_r": world(q, 3, *TOE),
                  "heel_l": world(q, 6, *HEEL), "toe_l": world(q, 6, *TOE)}
     for name, point in landmarks.items():
         for surface in SURFACES:
+            if surface in ("knee_bolster", "steering_wheel"):
+                continue       # optional planes far ahead: test_restraints checks their gaps
             p, inside = penetration(point, surface)
             assert not inside or p < 0.02, (name, surface, p, msg)
     axes = {"hat": (origin[0], world(q, 0, 0.0, L_HAT))}
@@ -286,6 +311,8 @@ def test_nothing_passes_through_a_surface(seated):
         for s in np.linspace(0.0, 1.0, 51):
             point = p0 + s * (p1 - p0)
             for surface in SURFACES:
+                if surface in ("knee_bolster", "steering_wheel"):
+                    continue
                 p, inside = penetration(point, surface)
                 # bones stay on the cabin side; the foot's skin may compress by < 2 cm
                 limit = 0.02 if name.startswith(("foot", "heel")) and s > 0.9 else 0.0
@@ -417,16 +444,20 @@ def test_max_penetration_diagnostic_is_the_deepest_element(seated):
     assert deepest[1] == "thigh" and deepest[2] == "seat_pan", deepest
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "at rest the thighs' hip-end elements sink 45.7 mm into the seat pan (SPEC section 4's "
-    "657.12 N/m per element carries about 720 N over 40 of 60 elements, the thighs pitched "
-    "about 11 deg to the pan), so no element stays within 25 mm, and max_penetration (the "
-    "report's <= 25 mm check) fails before the crash"))
 def test_no_element_deeper_than_25_mm_including_the_thighs(seated):
+    """With the publication's linear cushion alone the thighs' hip ends sank 45.7 mm at rest
+    (657.12 N/m per element carrying about 720 N over 40 of 60 elements); the bottomed cushion
+    holds them near its 20 mm travel."""
     _, y, _ = seated
     _, _, pens = external_forces(y)
     deepest = max(pens, key=lambda row: row[3])
     assert deepest[3] <= 0.025, (deepest, describe(y))
+    linear = ModelParams().replace(contacts={"seat_bottoming_ratio": 0.0})
+    from brake_env.simulator.derivative import D_PENETRATION, evaluate
+    from brake_env.simulator.seated import seated_state
+
+    _, diag, ok = evaluate(seated_state(linear), np.full(6, 0.005), linear)
+    assert ok and diag[D_PENETRATION] > 0.035
 
 
 # ---------------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import Radau, solve_ivp
 
 import brake_env
 from brake_env.model.body import mechanical_energy
@@ -126,24 +126,32 @@ def test_agrees_with_scipy_radau_reference():
     y_impact = sol.y[:, -1]
     _, diag, _ = evaluate(y_impact, u_target, params, model=model)
     belts = belt_rest_lengths(y_impact, model, 0.0)
+    names = brake_env.simulator.derivative.DIAG_NAMES
+    stretch = [names.index("lap_belt_stretch"), names.index("shoulder_belt_stretch")]
 
-    def crash(t, y):
+    def diagnostics(t, y):
         accel = pulse.acceleration_at(t - pr.t_impact)
-        return evaluate(y, u_target, params, vehicle_accel=accel, belt_rest=belts,
-                        model=model)[0]
+        return evaluate(y, u_target, params, vehicle_accel=accel, belt_state=belts, model=model)
 
+    # The belts' largest stretch is a history variable, advanced after every accepted step as
+    # brake-env's integrator does: step Radau by hand and update it between steps.
+    solver = Radau(lambda t, y: diagnostics(t, y)[0], pr.t_impact, y_impact, setup.t_end,
+                   rtol=1e-7, atol=1e-9)
     ts = np.linspace(pr.t_impact, setup.t_end, 1501)
-    sol2 = solve_ivp(crash, (pr.t_impact, setup.t_end), y_impact, method="Radau", rtol=1e-7,
-                     atol=1e-9, t_eval=ts)
-    assert sol2.success
     peaks = dict.fromkeys(PEAKS, 0.0)
-    for k in range(sol2.y.shape[1]):
-        accel = pulse.acceleration_at(sol2.t[k] - pr.t_impact)
-        d = evaluate(sol2.y[:, k], u_target, params, vehicle_accel=accel, belt_rest=belts,
-                     model=model)[1]
-        for name in PEAKS:
-            peaks[name] = max(peaks[name], d[brake_env.simulator.derivative.DIAG_NAMES.index(
-                name)])
+    k = 0
+    while solver.status == "running":
+        solver.step()
+        dense = solver.dense_output()
+        while k < ts.size and ts[k] <= solver.t:
+            d = diagnostics(ts[k], dense(ts[k]))[1]
+            for name in PEAKS:
+                peaks[name] = max(peaks[name], d[names.index(name)])
+            k += 1
+        d = diagnostics(solver.t, solver.y)[1]
+        for b in range(2):
+            belts[2 + b] = max(belts[2 + b], d[stretch[b]])
+    assert solver.status == "finished" and k == ts.size
     reference = {"pedal_force": diag[9], "heel_distance": diag[13],
                  "hip_angle": math.degrees(y_impact[3]), "knee_angle": math.degrees(y_impact[4]),
                  "ankle_angle": math.degrees(y_impact[5]), "hat_com_height": diag[14], **peaks}

@@ -47,7 +47,7 @@ from brake_env.simulator.integrator import (
     integrate,
 )
 from brake_env.simulator.protocol import (
-    N_BELTS,
+    BELT_STATE_SIZE,
     locked_belt_rest_lengths,
     set_excursion_origins,
 )
@@ -76,7 +76,7 @@ class EpisodeRows(NamedTuple):
     """N BrakeCrash-v0 episodes, one row each (times in s since the start of the trial clock).
 
     ``state`` (N, 30), ``step_size`` (N,) the integrator's next step, ``t_impact`` / ``t_end``
-    (N,), ``belt_rest`` (N, 2) locked rest lengths (m), ``peaks`` / ``peak_times`` (N, N_PEAKS)
+    (N,), ``belt_state`` (N, 2) locked rest lengths (m), ``peaks`` / ``peak_times`` (N, N_PEAKS)
     running maxima since impact, ``credited`` (N, 2) the F_CF and F_AJ peaks already charged to
     the reward, ``target`` (N,) target pedal force (N), ``diagnostics`` (N, N_DIAG) at the end of
     the last step, ``impact_diagnostics`` / ``impact_state`` frozen at impact, ``stimulation``
@@ -91,7 +91,7 @@ class EpisodeRows(NamedTuple):
     step_size: np.ndarray
     t_impact: np.ndarray
     t_end: np.ndarray
-    belt_rest: np.ndarray
+    belt_state: np.ndarray
     peaks: np.ndarray
     peak_times: np.ndarray
     peak_offsets: np.ndarray
@@ -120,7 +120,7 @@ def allocate_episodes(n: int, history_length: int, pulse_width: int,
     """An :class:`EpisodeRows` of n rows, every episode marked done."""
     return EpisodeRows(
         state=np.zeros((n, N_STATE)), step_size=np.zeros(n), t_impact=np.zeros(n),
-        t_end=np.zeros(n), belt_rest=np.zeros((n, N_BELTS)), peaks=np.zeros((n, N_PEAKS)),
+        t_end=np.zeros(n), belt_state=np.zeros((n, BELT_STATE_SIZE)), peaks=np.zeros((n, N_PEAKS)),
         peak_times=np.zeros((n, N_PEAKS)), peak_offsets=np.zeros((n, N_PEAKS)),
         credited=np.zeros((n, 2)), target=np.zeros(n),
         diagnostics=np.zeros((n, N_DIAG)), impact_diagnostics=np.zeros((n, N_DIAG)),
@@ -294,7 +294,7 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
             rows.impacted[i] = True
             rows.impact_diagnostics[i, :] = rows.diagnostics[i]
             rows.impact_state[i, :] = y
-            locked_belt_rest_lengths(y, model.belts, protocol.belt_slack, rows.belt_rest[i])
+            locked_belt_rest_lengths(y, model.belts, protocol.belt_slack, rows.belt_state[i])
             set_excursion_origins(rows.impact_diagnostics[i], rows.peak_offsets[i])
             braking, posture = constraint_penalties(rows.diagnostics[i], target, weights,
                                                     protocol)
@@ -304,7 +304,7 @@ def _step_one(i, rows, actions, model, protocol, timing, weights, scale, obs, re
     if status == STATUS_OK and rows.impacted[i] and t_b > t:
         status = _advance(i, rows, t, t_b, model,
                           Schedule(u_from, u_to, switch, switch, t_imp, protocol.pulse_dt,
-                                   pulse, rows.belt_rest[i]),
+                                   pulse, rows.belt_state[i]),
                           protocol.crash, tracker, record_dt, diag_out)
         if status == STATUS_OK:
             cf = max(rows.peaks[i, PK_F_CF], 0.0)
@@ -346,7 +346,7 @@ def step_rows(select, rows, actions, model, protocol, timing, weights, scale, ob
     u_from = np.empty(N_MUSCLES)
     u_to = np.empty(N_MUSCLES)
     diag_out = np.zeros(N_DIAG)
-    zero_belts = np.zeros(N_BELTS)
+    zero_belts = np.zeros(BELT_STATE_SIZE)
     for r in range(select.shape[0]):
         _step_one(select[r], rows, actions, model, protocol, timing, weights, scale, obs, rew,
                   terms, raw, u_from, u_to, diag_out, zero_belts)

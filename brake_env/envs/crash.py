@@ -169,7 +169,7 @@ class CrashCore:
         r.step_size[i] = self.scenario.params.integrator.max_step
         r.t_impact[i] = t0 + tti
         r.t_end[i] = crash_end_time(t0 + tti, duration, self.protocol.crash_margin)
-        r.belt_rest[i] = 0.0
+        r.belt_state[i] = 0.0
         r.peaks[i] = -np.inf
         r.peak_times[i] = 0.0
         r.peak_offsets[i] = 0.0
@@ -274,8 +274,8 @@ class CrashCore:
             "target_pedal_force": float(r.target[i]),
             "delta_v": float(ctx.delta_v) if ctx else math.nan,
             "pulse_duration": float(ctx.pulse_duration) if ctx else math.nan,
-            "belt_rest_lap": float(r.belt_rest[i, 0]),
-            "belt_rest_shoulder": float(r.belt_rest[i, 1]),
+            "belt_rest_lap": float(r.belt_state[i, 0]),
+            "belt_rest_shoulder": float(r.belt_state[i, 1]),
             "crash_return": -float(self.weights.calcaneal * r.credited[i, 0]
                                    + self.weights.ankle * r.credited[i, 1])
             / self.weights.body_weight,

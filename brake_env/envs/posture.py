@@ -144,8 +144,8 @@ class PostureCore:
         extra = {"episode_return": float(self.rew[i]), "episode_length": 1,
                  "target_pedal_force": float(ctx.target_pedal_force),
                  "delta_v": float(ctx.delta_v), "pulse_duration": float(ctx.pulse_duration),
-                 "belt_rest_lap": float(t.belt_rest[i, 0]) if crashed else math.nan,
-                 "belt_rest_shoulder": float(t.belt_rest[i, 1]) if crashed else math.nan}
+                 "belt_rest_lap": float(t.belt_state[i, 0]) if crashed else math.nan,
+                 "belt_rest_shoulder": float(t.belt_state[i, 1]) if crashed else math.nan}
         return episode_summary(self.stimulation[i], self.pre_impact(i),
                                t.peaks[i] if crashed else None,
                                t.peak_times[i] if crashed else None, self.unstable(i),

@@ -14,7 +14,21 @@ FLOORPAN = 0
 TOEPAN = 1
 SEAT_PAN = 2
 SEAT_BACK = 3
-SURFACE_NAMES = ("floorpan", "toepan", "seat_pan", "seat_back")
+KNEE_BOLSTER = 4
+STEERING_WHEEL = 5
+SURFACE_NAMES = ("floorpan", "toepan", "seat_pan", "seat_back", "knee_bolster",
+                 "steering_wheel")
+"""Every cabin surface; the last two are optional restraints that act only when
+``contacts.knee_bolster`` / ``contacts.steering_wheel`` are on."""
+
+
+def surface_enabled(params: ModelParams, k: int) -> bool:
+    """Whether surface k takes part in the model (the optional restraints may be off)."""
+    if k == KNEE_BOLSTER:
+        return params.contacts.knee_bolster
+    if k == STEERING_WHEEL:
+        return params.contacts.steering_wheel
+    return True
 
 SURF_AX = 0
 SURF_AY = 1
@@ -29,7 +43,7 @@ SURF_COLUMNS = 9
 
 
 def surface_table(params: ModelParams) -> np.ndarray:
-    """(4, SURF_COLUMNS): start point, unit tangent, length, outward unit normal and the margins
+    """(6, SURF_COLUMNS): start point, unit tangent, length, outward unit normal and the margins
     (m) by which the surface acts past its start and end, in :data:`SURFACE_NAMES` order.
 
     An end shared with another surface gets ``cabin.junction_margin``: without it a point just

@@ -3,9 +3,11 @@
 Every contact element is a point fixed on a segment that acts against some of the cabin surfaces
 (:mod:`brake_env.model.cabin`).  Penetration ``p`` (m, >= 0) and its rate ``p_dot`` (m/s, positive
 when compressing) are measured along the surface's outward normal.  Element table columns
-are ``EL_*``; laws: ``LAW_FOOT`` F = a p^b + c p^d sgn(p_dot)|p_dot|^e, ``LAW_LINEAR``
-F = k p + c p_dot, both clamped at F >= 0.  Friction on every element opposes the slip velocity v_t:
-F_t = -mu F_n v_t / sqrt(v_t^2 + v0^2).
+are ``EL_*``; laws: ``LAW_FOOT`` F = a p^b + c p^d sgn(p_dot)|p_dot|^e; ``LAW_LINEAR``
+F = k p + c p_dot (seat cushions: beyond their travel a bottomed cushion adds a stiffer,
+critically damped term, :func:`bottoming_force`; also the optional knee bolster);
+``LAW_AIRBAG`` for the optional steering wheel; all clamped at F >= 0.  Friction on every
+element opposes the slip velocity v_t: F_t = -mu F_n v_t / sqrt(v_t^2 + v0^2).
 """
 
 from __future__ import annotations
@@ -15,8 +17,10 @@ import numpy as np
 from brake_env._jit import inline_kernel, kernel
 from brake_env.model.cabin import (
     FLOORPAN,
+    KNEE_BOLSTER,
     SEAT_BACK,
     SEAT_PAN,
+    STEERING_WHEEL,
     SURF_AX,
     SURF_AY,
     SURF_END_MARGIN,
@@ -45,11 +49,19 @@ EL_COLUMNS = 11
 
 LAW_FOOT = 0
 LAW_LINEAR = 1
+LAW_AIRBAG = 2
+
+BOTTOMING_WIDTH = 0.003
+"""Penetration (m) beyond the cushion travel over which the bottoming stiffness builds up
+(quadratic onset: force and stiffness stay continuous, so the stiff integrator sees no kink)."""
 
 GROUP_OTHER = 0
 GROUP_RIGHT_FOOT = 1
 GROUP_RIGHT_REARFOOT = 2
 GROUP_LEFT_FOOT = 3
+GROUP_RESTRAINT = 4
+"""Elements of the optional knee bolster and steering wheel/airbag: deformable restraints, so
+their penetration (the crush of bolster foam and bag) is not a contact passing through."""
 
 SEG_HAT = 0
 SEG_THIGH_R = 1
@@ -82,17 +94,52 @@ def element_table(params: ModelParams) -> np.ndarray:
             group = GROUP_RIGHT_REARFOOT if rear and side_group == GROUP_RIGHT_FOOT else side_group
             rows.append((seg, x, b.plantar_y, LAW_FOOT, c.foot_a, c.foot_b, c.foot_c, c.foot_d,
                          c.foot_e, foot_surfaces, group))
+    thigh_law = (LAW_LINEAR, c.thigh_stiffness, c.thigh_damping,
+                 *_bottoming(c, c.thigh_stiffness, c.thigh_damping))
     for seg in (SEG_THIGH_R, SEG_THIGH_L):
         for k in range(c.thigh_count):
             along = -c.thigh_extent * b.thigh.length * k / (c.thigh_count - 1)
-            rows.append((seg, -c.thigh_offset, along, LAW_LINEAR, c.thigh_stiffness,
-                         c.thigh_damping, 0.0, 0.0, 0.0, 1 << SEAT_PAN, GROUP_OTHER))
+            rows.append((seg, -c.thigh_offset, along, *thigh_law, 1 << SEAT_PAN, GROUP_OTHER))
     # The back also meets the seat pan: a trunk that reclines or slides down lies on the seat,
     # it does not pass under it.
+    back_law = (LAW_LINEAR, c.back_stiffness, c.back_damping,
+                *_bottoming(c, c.back_stiffness, c.back_damping))
     for x, y in c.back_points:
-        rows.append((SEG_HAT, x, y, LAW_LINEAR, c.back_stiffness, c.back_damping, 0.0, 0.0, 0.0,
-                     (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER))
+        rows.append((SEG_HAT, x, y, *back_law, (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER))
+    if c.knee_bolster:
+        # the front of each knee, on the thigh axis just beyond the knee joint
+        for seg in (SEG_THIGH_R, SEG_THIGH_L):
+            rows.append((seg, 0.0, -(b.thigh.length + c.knee_point_offset), LAW_LINEAR,
+                         c.knee_bolster_stiffness, c.knee_bolster_damping, 0.0, 0.0, 0.0,
+                         1 << KNEE_BOLSTER, GROUP_RESTRAINT))
+    if c.steering_wheel:
+        rows.append((SEG_HAT, *c.chest_point, LAW_AIRBAG, c.airbag_stiffness, c.airbag_damping,
+                     c.airbag_force_limit, c.wheel_rim_depth, c.wheel_rim_stiffness,
+                     1 << STEERING_WHEEL, GROUP_RESTRAINT))
     return np.array(rows, dtype=np.float64)
+
+
+def _bottoming(c, stiffness: float, damping: float) -> tuple[float, float, float]:
+    """(travel (m), stiffness (N/m), damping (N s/m)) of a seat element's bottoming term: the
+    cushion stiffness times ``seat_bottoming_ratio`` and, by the publication's own rule for the
+    cushion (critical damping of the same mass share, c = 2 sqrt(k m)), its damping times the
+    square root of the ratio."""
+    ratio = c.seat_bottoming_ratio
+    return c.seat_cushion_travel, stiffness * ratio, damping * ratio ** 0.5
+
+
+@inline_kernel
+def bottoming_force(p, p_dot, travel, stiffness, damping):
+    """Force (N) and dF/dp_dot (N s/m) that a bottomed seat cushion adds at penetration p (m)
+    and rate p_dot (m/s): zero up to ``travel``, then k e^2 / (2 w) + c p_dot e / w over the
+    onset width w = BOTTOMING_WIDTH, and k (e - w / 2) + c p_dot beyond it (e = p - travel)."""
+    excess = p - travel
+    if stiffness == 0.0 or excess <= 0.0:
+        return 0.0, 0.0
+    if excess < BOTTOMING_WIDTH:
+        share = excess / BOTTOMING_WIDTH
+        return 0.5 * stiffness * excess * share + damping * share * p_dot, damping * share
+    return stiffness * (excess - 0.5 * BOTTOMING_WIDTH) + damping * p_dot, damping
 
 
 @inline_kernel
@@ -117,16 +164,28 @@ def smooth_power(rate, exponent, v_smooth):
 def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
     """Normal force (N, >= 0) of one element and dF/dp_dot (N s/m) at penetration p > 0 (m).
 
-    ``LAW_FOOT``: p1..p5 = a, b, c, d, e; ``LAW_LINEAR``: p1, p2 = k, c."""
+    ``LAW_AIRBAG`` (chest on the steering wheel): p1..p5 = k, c, force limit, rim depth, rim
+    stiffness: F = min(k p, limit) + c p_dot + k_rim max(0, p - rim depth): the bag's pressure
+    force levels off as it vents, then the rim behind it is met.
+
+    ``LAW_FOOT``: p1..p5 = a, b, c, d, e; ``LAW_LINEAR``: p1, p2 = k, c and p3, p4, p5 = travel,
+    stiffness and damping of :func:`bottoming_force` (stiffness 0: a linear cushion without
+    bottoming, the publication's law)."""
     if law == LAW_FOOT:
         log_p = np.log(p)
         pd = np.exp(p4 * log_p)
         g, dg = smooth_power(p_dot, p5, v_smooth)
         force = p1 * np.exp(p2 * log_p) + p3 * pd * g
         slope = p3 * pd * dg
-    else:
-        force = p1 * p + p2 * p_dot
+    elif law == LAW_AIRBAG:
+        force = min(p1 * p, p3) + p2 * p_dot
+        if p > p4:
+            force += p5 * (p - p4)
         slope = p2
+    else:
+        extra, extra_slope = bottoming_force(p, p_dot, p3, p4, p5)
+        force = p1 * p + p2 * p_dot + extra
+        slope = p2 + extra_slope
     if force <= 0.0:
         return 0.0, 0.0
     return force, slope
@@ -180,21 +239,41 @@ def surf_x_at_height(surf, y):
 
 
 @kernel
-def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, stiffness, damping):
-    """Tension-only belt from the anchor to a body point at (px, py) moving at (vx, vy):
-    T = k (L - L0) + c dL/dt while the belt is stretched (L > L0), clamped at T >= 0 so a
-    damper never pulls a belt that is paying back; returns (fx, fy, T) of the force on the
-    body point (N).  A non-positive rest length means the belt is not locked."""
+def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, max_stretch, stiffness,
+               unloading_ratio, damping, load_limit):
+    """Tension-only belt from the anchor to a body point at (px, py) moving at (vx, vy), with
+    webbing hysteresis and an optional load limiter.  Stretch e = L - L0; loading line
+    T_load(e) = k e, or min(k e, ``load_limit``) with a limiter (> 0, N: the retractor pays out
+    webbing at that force).  Loading (e >= ``max_stretch`` e_max, the largest stretch so far):
+    T = T_load(e).  Unloading and reloading below it: the steeper line
+    T = T_load(e_max) - r k (e_max - e) (r = ``unloading_ratio``; r = 1 is an elastic spring,
+    r > 1 returns only part of the stored energy and leaves a set; paid-out webbing is never
+    recovered).  Plus c dL/dt while the webbing carries load, the total clamped at T >= 0 so a
+    damper never pulls a belt that is paying back (and at the load limit).  Returns (fx, fy, T) of the force on the
+    body point (N) and e (m).  A non-positive rest length means the belt is not locked."""
     if rest_length <= 0.0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0
     dx = anchor_x - px
     dy = anchor_y - py
     length = np.sqrt(dx * dx + dy * dy)
-    if length <= rest_length:
-        return 0.0, 0.0, 0.0
-    tension = stiffness * (length - rest_length)
+    stretch = length - rest_length
+    if stretch <= 0.0:
+        return 0.0, 0.0, 0.0, stretch
+    if stretch >= max_stretch:
+        tension = stiffness * stretch
+        if 0.0 < load_limit < tension:
+            tension = load_limit
+    else:
+        peak = stiffness * max_stretch
+        if 0.0 < load_limit < peak:
+            peak = load_limit
+        tension = peak - unloading_ratio * stiffness * (max_stretch - stretch)
+        if tension <= 0.0:
+            return 0.0, 0.0, 0.0, stretch
     if damping != 0.0:
         tension += damping * -(dx * vx + dy * vy) / length
         if tension <= 0.0:
-            return 0.0, 0.0, 0.0
-    return tension * dx / length, tension * dy / length, tension
+            return 0.0, 0.0, 0.0, stretch
+        if 0.0 < load_limit < tension:
+            tension = load_limit
+    return tension * dx / length, tension * dy / length, tension, stretch

@@ -27,7 +27,7 @@ from brake_env.simulator.integrator import (
     untracked_peaks,
 )
 from brake_env.simulator.protocol import (
-    N_BELTS,
+    BELT_STATE_SIZE,
     RECORD_MIN_DT,
     Protocol,
     locked_belt_rest_lengths,
@@ -52,7 +52,7 @@ class TrialBatch(NamedTuple):
     ``pulse_index`` (N,) the pulse of each row, ``t_end`` (N,) end of each crash window (s).
 
     Outputs: ``state`` (N, 30) final state, ``impact_state`` (N, 30) and ``impact_diagnostics``
-    (N, N_DIAG) at impact, ``belt_rest`` (N, 2) locked rest lengths (m), ``peaks`` /
+    (N, N_DIAG) at impact, ``belt_state`` (N, 2) locked rest lengths (m), ``peaks`` /
     ``peak_times`` (N, N_PEAKS) (-inf / 0 where no crash ran), ``braking_status`` /
     ``crash_status`` (N,) integrator status, ``crashed`` (N,) the crash was integrated,
     ``rejection`` (N,) :func:`~brake_env.simulator.protocol.rejection_flags`.
@@ -70,7 +70,7 @@ class TrialBatch(NamedTuple):
     state: np.ndarray
     impact_state: np.ndarray
     impact_diagnostics: np.ndarray
-    belt_rest: np.ndarray
+    belt_state: np.ndarray
     peaks: np.ndarray
     peak_times: np.ndarray
     braking_status: np.ndarray
@@ -97,7 +97,7 @@ def allocate_trials(n: int, pulses: np.ndarray, record_capacity: int = 0) -> Tri
         state=np.zeros((n, N_STATE)),
         impact_state=np.zeros((n, N_STATE)),
         impact_diagnostics=np.zeros((n, N_DIAG)),
-        belt_rest=np.zeros((n, N_BELTS)),
+        belt_state=np.zeros((n, BELT_STATE_SIZE)),
         peaks=np.full((n, N_PEAKS), -np.inf),
         peak_times=np.zeros((n, N_PEAKS)),
         braking_status=np.zeros(n, dtype=np.int64),
@@ -129,7 +129,7 @@ def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end
     u = trials.stimulation[i]
     p = trials.pulse_index[i]
     pulse = trials.pulses[p, :trials.pulse_length[p]]
-    belts = trials.belt_rest[i]
+    belts = trials.belt_state[i]
     belts[:] = 0.0
     peaks = trials.peaks[i]
     peaks[:] = -np.inf

@@ -15,7 +15,7 @@ CE lengths and activations.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -47,6 +47,8 @@ from brake_env.model.contacts import (
     EL_LY,
     EL_SEG,
     EL_SURFACES,
+    GROUP_OTHER,
+    GROUP_RESTRAINT,
     GROUP_RIGHT_REARFOOT,
     SEG_FOOT_R,
     SEG_HAT,
@@ -111,9 +113,12 @@ BELT_PY = 3
 BELT_STRAIN = 4
 BELT_STIFFNESS = 5
 BELT_DAMPING_RATIO = 6
-BELT_COLUMNS = 7
+BELT_UNLOADING_RATIO = 7
+BELT_LOAD_LIMIT = 8
+BELT_COLUMNS = 9
 """Belt table: anchor (vehicle frame), body point (HAT frame), elongation at the reference
-force, stiffness override (0: from the elongation) and damping ratio, one row per belt."""
+force, stiffness override (0: from the elongation), damping ratio, unloading-stiffness
+ratio and load limit (N, 0 = none), one row per belt."""
 
 D_PEDAL_X = 0
 D_PEDAL_Y = 1
@@ -144,7 +149,10 @@ D_PENETRATION = 35
 D_TRUNK_PENETRATION = 36
 D_HIP_X = 37
 D_CHEST_X = 38
-N_DIAG = 39
+D_LAP_STRETCH = 39
+D_SHOULDER_STRETCH = 40
+D_SEAT_PENETRATION = 41
+N_DIAG = 42
 
 DIAG_NAMES = (
     "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
@@ -157,10 +165,13 @@ DIAG_NAMES = (
     "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
     "activation_vasti", "activation_gastrocnemius", "activation_soleus",
     "trunk_thigh_force", "max_penetration", "trunk_thigh_penetration", "hip_x", "chest_x",
+    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration",
 )
 """Names (and units by convention: N, m, m/s^2) of the diagnostics vector.  ``max_penetration``
 is the deepest penetration (m) of any contact element into a cabin surface it touches,
-``chest_x`` the x of the shoulder belt's body point (m)."""
+``chest_x`` the x of the shoulder belt's body point (m), ``*_belt_stretch`` the belt's
+length beyond its rest length (m, negative while slack, 0 while unlocked),
+``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back)."""
 
 
 class CompiledModel(NamedTuple):
@@ -199,10 +210,12 @@ def compile_model(params: ModelParams) -> CompiledModel:
     sc[SC_TT_STOP_STIFFNESS] = c.trunk_thigh_stop_stiffness
     belt_table = np.zeros((2, BELT_COLUMNS))
     belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
-                            belts.lap_stiffness, belts.damping_ratio)
+                            belts.lap_stiffness, belts.damping_ratio, belts.unloading_ratio,
+                            0.0)
     belt_table[BELT_SHOULDER] = (*belts.shoulder_anchor, *belts.shoulder_point,
                                  belts.shoulder_strain_at_reference, belts.shoulder_stiffness,
-                                 belts.damping_ratio)
+                                 belts.damping_ratio, belts.unloading_ratio,
+                                 belts.shoulder_load_limit)
     trunk = np.array(c.trunk_points, dtype=np.float64).reshape(-1, 2)
     if c.trunk_thigh_stiffness == 0.0 and c.trunk_thigh_damping == 0.0:
         trunk = np.zeros((0, 2))
@@ -240,14 +253,15 @@ def make_workspace():
 
 
 @kernel
-def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want_jac, M, damping,
+def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, want_jac, M, damping,
                      diag_jac):
     """Evaluate y_dot (30,) and diagnostics (N_DIAG,) at state y.
 
     Parameters
     ----------
-    y : (30,) state; u : (6,) stimulation; vehicle_accel : m/s^2; belt_rest : (2,) lap and
-    shoulder rest lengths (m, <= 0 = unlocked); model : CompiledModel; ws : Workspace.
+    y : (30,) state; u : (6,) stimulation; vehicle_accel : m/s^2; belt_state : (4,) lap and
+    shoulder rest lengths (m, <= 0 = unlocked), then their largest stretch so far (m);
+    model : CompiledModel; ws : Workspace.
     want_jac : also fill ``damping`` (9, 9) = dQ/dq_dot (symmetric, negative semi-definite) and
     ``diag_jac`` (N_JAC,): d(dL_CE/dt)/dL_CE, d(da/dt)/da, SEE stiffness dF/dL_SEE (N/m) and
     d(dL_CE/dt)/dL_mt per muscle (``JAC_*`` offsets).  ``M`` (9, 9) always receives the mass
@@ -301,8 +315,10 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
                 continue
             fx, fy, fn, c_n, c_t, depth = surface_contact(px, py, vx, vy, elements, e, surfaces,
                                                           k, friction, v0, v_smooth)
-            if depth > diag[D_PENETRATION]:
+            if group != GROUP_RESTRAINT and depth > diag[D_PENETRATION]:
                 diag[D_PENETRATION] = depth
+            if group == GROUP_OTHER and depth > diag[D_SEAT_PENETRATION]:
+                diag[D_SEAT_PENETRATION] = depth
             if fn == 0.0:
                 continue
             seg_force[s, 0] += fx
@@ -337,7 +353,7 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
         ly = belts[b, BELT_PY]
         rx = c0 * lx - s0 * ly
         ry = s0 * lx + c0 * ly
-        rest = belt_rest[b]
+        rest = belt_state[b]
         stiffness = 0.0
         belt_damping = 0.0
         if rest > 0.0:
@@ -346,11 +362,13 @@ def state_derivative(y, u, vehicle_accel, belt_rest, model, ws, ydot, diag, want
                 stiffness = sc[SC_BELT_FREF] / (belts[b, BELT_STRAIN] * rest)
             belt_damping = (2.0 * belts[b, BELT_DAMPING_RATIO]
                             * np.sqrt(stiffness * sc[SC_HAT_MASS]))
-        fx, fy, tension = belt_force(origin[SEG_HAT, 0] + rx, origin[SEG_HAT, 1] + ry,
-                                     origin_vel[SEG_HAT, 0] - omega[SEG_HAT] * ry,
-                                     origin_vel[SEG_HAT, 1] + omega[SEG_HAT] * rx,
-                                     belts[b, BELT_AX], belts[b, BELT_AY], rest, stiffness,
-                                     belt_damping)
+        fx, fy, tension, stretch = belt_force(
+            origin[SEG_HAT, 0] + rx, origin[SEG_HAT, 1] + ry,
+            origin_vel[SEG_HAT, 0] - omega[SEG_HAT] * ry,
+            origin_vel[SEG_HAT, 1] + omega[SEG_HAT] * rx, belts[b, BELT_AX], belts[b, BELT_AY],
+            rest, belt_state[belts.shape[0] + b], stiffness, belts[b, BELT_UNLOADING_RATIO],
+            belt_damping, belts[b, BELT_LOAD_LIMIT])
+        diag[D_LAP_STRETCH + b] = stretch
         seg_force[SEG_HAT, 0] += fx
         seg_force[SEG_HAT, 1] += fy
         seg_force[SEG_HAT, 2] += rx * fy - ry * fx
@@ -592,15 +610,23 @@ def _assemble_damping(seg_damping, j_origin, j_phi, joint_damping, sj, damping):
 
 
 def evaluate(y: np.ndarray, u: np.ndarray, params: ModelParams | None = None,
-             vehicle_accel: float = 0.0, belt_rest: tuple[float, float] = (0.0, 0.0),
+             vehicle_accel: float = 0.0, belt_state: Any = (0.0, 0.0),
              model: CompiledModel | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
-    """(y_dot, diagnostics, ok) at one state: a convenience wrapper for tests and inspection."""
+    """(y_dot, diagnostics, ok) at one state: a convenience wrapper for tests and inspection.
+    ``belt_state``: the rest lengths (2,) (m), optionally followed by the largest stretches (2,)
+    (m, default 0: the belts are on their loading line)."""
     model = model or compile_model(params or ModelParams())
+    belts = np.zeros(2 * model.belts.shape[0])
+    given = np.asarray(belt_state, dtype=np.float64).ravel()
+    if given.size not in (model.belts.shape[0], belts.size):
+        raise ValueError(f"belt_state must hold {model.belts.shape[0]} rest lengths, optionally "
+                         f"followed by as many largest stretches; got {given.size} values")
+    belts[:given.size] = given
     ydot = np.zeros(N_STATE)
     diag = np.zeros(N_DIAG)
     ok = state_derivative(np.ascontiguousarray(y, dtype=np.float64),
                           np.ascontiguousarray(u, dtype=np.float64), float(vehicle_accel),
-                          np.asarray(belt_rest, dtype=np.float64), model, make_workspace(),
+                          belts, model, make_workspace(),
                           ydot, diag, False, np.empty((N_COORDS, N_COORDS)),
                           np.empty((N_COORDS, N_COORDS)), np.empty(N_JAC))
     return ydot, diag, ok

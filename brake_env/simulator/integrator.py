@@ -42,7 +42,9 @@ from brake_env.simulator.derivative import (
     D_F_RF,
     D_HIP_X,
     D_LAP,
+    D_LAP_STRETCH,
     D_PENETRATION,
+    D_SEAT_PENETRATION,
     D_SHOULDER,
     D_TRUNK_THIGH,
     IACT,
@@ -81,16 +83,17 @@ PK_LAP_BELT = 8
 PK_SHOULDER_BELT = 9
 PK_TRUNK_THIGH = 10
 PK_PENETRATION = 11
-N_PEAKS = 12
+PK_SEAT_PENETRATION = 12
+N_PEAKS = 13
 PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "torso_pitch",
               "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
-              "trunk_thigh_force", "max_penetration")
+              "trunk_thigh_force", "max_penetration", "seat_penetration")
 """Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
 (deg), the kinematic checks (torso pitch forward of vertical, deg; forward excursion of the hip
 joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh forces, N;
-deepest penetration of a contact element into a cabin surface, m)."""
+deepest penetration of any contact element into a cabin surface, and of a seat element, m)."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
-              D_TRUNK_THIGH, D_PENETRATION)
+              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION)
 """Diagnostic of each peak (-1: from the state, dorsiflexion and torso pitch)."""
 
 CORNER_TOLERANCE = 1e-9
@@ -101,8 +104,9 @@ relative shortfall of a recording interval that still counts as complete)."""
 class Schedule(NamedTuple):
     """What drives the model over one call: the stimulation ramp (``u_from`` (6,) until
     ``ramp_start``, linear to ``u_to`` (6,) at ``ramp_end``, s), the crash pulse (m/s^2,
-    uniformly sampled every ``pulse_dt`` s from ``pulse_start``; empty = none) and the belts'
-    rest lengths (2,) (m; <= 0 while the retractors are unlocked)."""
+    uniformly sampled every ``pulse_dt`` s from ``pulse_start``; empty = none) and the belt
+    state (4,): rest lengths (m; <= 0 while the retractors are unlocked) and largest stretches
+    (m), the latter updated in place after every accepted step."""
 
     u_from: np.ndarray
     u_to: np.ndarray
@@ -111,7 +115,7 @@ class Schedule(NamedTuple):
     pulse_start: float
     pulse_dt: float
     pulse: np.ndarray
-    belt_rest: np.ndarray
+    belt_state: np.ndarray
 
 
 class StepControl(NamedTuple):
@@ -233,6 +237,17 @@ def _factor(M, damping, jac, muscles, h, chol):
 
 
 @kernel
+def _update_belt_history(belt_state, diag):
+    """Raise each locked belt's largest stretch to its stretch in the accepted state of
+    ``diag``: the webbing's history variable, advanced once per accepted step (within a step
+    it is constant, as in the history variables of crash FE codes)."""
+    n_belts = belt_state.shape[0] // 2
+    for b in range(n_belts):
+        if belt_state[b] > 0.0 and diag[D_LAP_STRETCH + b] > belt_state[n_belts + b]:
+            belt_state[n_belts + b] = diag[D_LAP_STRETCH + b]
+
+
+@kernel
 def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
     """k = (I - gamma h J)^-1 r for the structured J (see :func:`_factor`)."""
     gh = GAMMA * h
@@ -316,7 +331,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
     rtol = control.rtol
     max_step = control.max_step
     min_step = control.min_step
-    belt_rest = schedule.belt_rest
+    belt_state = schedule.belt_state
     t = t0
     h = min(h0, max_step)
     status = STATUS_OK
@@ -330,11 +345,12 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
         stimulation_at(t, schedule, u)
         accel = vehicle_acceleration_at(t, schedule)
         evals += 1
-        if not state_derivative(y, u, accel, belt_rest, model, ws, ydot, diag, True, M, damping,
+        if not state_derivative(y, u, accel, belt_state, model, ws, ydot, diag, True, M, damping,
                                 diag_jac):
             status = STATUS_NONFINITE
             break
         _observe(t, y, diag, tracker)
+        _update_belt_history(belt_state, diag)
         # Record the first accepted state at or after each point of the grid t0 + k min_dt, so
         # that a call of length T gives T / min_dt samples whatever the step sizes.
         if n_rec < capacity and (t >= next_rec - recording.min_dt * CORNER_TOLERANCE
@@ -370,7 +386,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
             stimulation_at(t_new, schedule, u)
             accel = vehicle_acceleration_at(t_new, schedule)
             evals += 1
-            ok = state_derivative(y2, u, accel, belt_rest, model, ws, ydot2, diag2, False, M2,
+            ok = state_derivative(y2, u, accel, belt_state, model, ws, ydot2, diag2, False, M2,
                                   damping, scratch_jac)
             err = np.inf
             if ok:

@@ -68,6 +68,9 @@ RECORD_MIN_DT = 1e-4
 """Smallest interval (s) between recorded samples of a trial's time series."""
 
 N_BELTS = 2
+BELT_STATE_SIZE = 2 * N_BELTS
+"""Per-trial belt history: the lap and shoulder rest lengths (m, <= 0 while unlocked), then
+their largest stretch so far (m), which the webbing's unloading path starts from."""
 """Lap belt (0) and shoulder belt (1)."""
 
 HIP_R, KNEE_R, ANKLE_R = 3, 4, 5
@@ -139,8 +142,9 @@ def crash_end_time(t_impact: float, pulse_duration: float, crash_margin: float) 
 
 @kernel
 def locked_belt_rest_lengths(y, belts, slack, out):
-    """Lap and shoulder belt rest lengths (m) into out (2,) when the retractors lock in state y:
-    the anchor-to-point distances plus ``slack``.  ``belts`` is ``CompiledModel.belts``."""
+    """The belt state (BELT_STATE_SIZE,) into ``out`` when the retractors lock in state y: rest
+    lengths = the anchor-to-point distances plus ``slack`` (m), largest stretch 0.  ``belts`` is
+    ``CompiledModel.belts``."""
     c = np.cos(y[2])
     s = np.sin(y[2])
     for b in range(N_BELTS):
@@ -149,6 +153,7 @@ def locked_belt_rest_lengths(y, belts, slack, out):
         px = y[0] + c * lx - s * ly
         py = y[1] + s * lx + c * ly
         out[b] = math.hypot(belts[b, BELT_AX] - px, belts[b, BELT_AY] - py) + slack
+        out[N_BELTS + b] = 0.0
 
 
 @kernel
@@ -161,9 +166,9 @@ def set_excursion_origins(impact_diagnostics, offsets):
 
 
 def belt_rest_lengths(y: np.ndarray, model: Any, slack: float = 0.0) -> np.ndarray:
-    """Lap and shoulder belt rest lengths (2,) (m) when the retractors lock in state y (30,)
-    of a :class:`~brake_env.simulator.derivative.CompiledModel`."""
-    out = np.zeros(N_BELTS)
+    """The belt state (BELT_STATE_SIZE,) when the retractors lock in state y (30,) of a
+    :class:`~brake_env.simulator.derivative.CompiledModel`: rest lengths (m), then zero stretch."""
+    out = np.zeros(BELT_STATE_SIZE)
     locked_belt_rest_lengths(np.ascontiguousarray(y, dtype=np.float64), model.belts,
                              float(slack), out)
     return out
@@ -256,8 +261,9 @@ def result_columns() -> list[str]:
 
 
 __all__ = [
-    "PRE_IMPACT_NAMES", "RECORD_MIN_DT", "REJECTION_REASONS", "STIMULATION_COLUMNS", "Protocol",
-    "absolute_tolerances", "belt_rest_lengths", "compile_protocol", "crash_end_time",
-    "locked_belt_rest_lengths", "peak_values", "pre_impact_variables", "rejection_flags",
+    "BELT_STATE_SIZE", "PRE_IMPACT_NAMES", "RECORD_MIN_DT", "REJECTION_REASONS",
+    "STIMULATION_COLUMNS", "Protocol", "absolute_tolerances", "belt_rest_lengths",
+    "compile_protocol", "crash_end_time", "locked_belt_rest_lengths", "peak_values",
+    "pre_impact_variables", "rejection_flags",
     "rejection_reasons", "resample_pulse", "result_columns", "result_row", "set_excursion_origins",
 ]

@@ -41,7 +41,7 @@ from brake_env.simulator.derivative import (
     compile_model,
 )
 from brake_env.simulator.integrator import Schedule, integrate, no_recording, untracked_peaks
-from brake_env.simulator.protocol import compile_protocol
+from brake_env.simulator.protocol import BELT_STATE_SIZE, compile_protocol
 
 INITIAL_PENETRATION = 0.003
 """Penetration (m) of the contact landmarks in the fitted starting posture."""
@@ -131,7 +131,7 @@ def _relax(y: np.ndarray, model: CompiledModel, params: ModelParams) -> int:
     protocol = compile_protocol(params)
     u = np.full(N_MUSCLES, protocol.u_min)
     # The pulse interval is irrelevant without samples; 1 s keeps the division finite.
-    schedule = Schedule(u, u, 0.0, 0.0, 0.0, 1.0, np.zeros(0), np.zeros(2))
+    schedule = Schedule(u, u, 0.0, 0.0, 0.0, 1.0, np.zeros(0), np.zeros(BELT_STATE_SIZE))
     stats = integrate(y, 0.0, protocol.t_seated, protocol.braking.max_step, model, schedule,
                       protocol.braking, untracked_peaks(), no_recording(), np.zeros(N_DIAG))
     return stats.status
