@@ -267,8 +267,8 @@ def test_surface_table_hand_values():
     bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
     assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
-    assert cab.seat_pan_angle_deg == 13.0                          # calibrated (SPEC: 14.04)
-    c13, s13 = math.cos(math.radians(13.0)), math.sin(math.radians(13.0))
+    assert cab.seat_pan_angle_deg == 12.5                          # calibrated (SPEC: 14.04)
+    c13, s13 = math.cos(math.radians(12.5)), math.sin(math.radians(12.5))
     assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c13, s13, length, -s13, c13], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
     # seat back: top end rearward and up of the bight by its length at the (calibrated) recline

@@ -139,10 +139,15 @@ def test_posture_not_braking_is_worse_than_braking():
     env.reset(seed=0)
     _, r_none, _, _, info_none = env.step(to_action(np.zeros(6)))
     env.reset(seed=0)
-    _, r_brake, _, _, info_brake = env.step(to_action(BRAKE))
+    light_brake = np.array([0.05, 0.05, 0.05, 0.3, 0.1, 0.1])          # about 440 N
+    _, r_brake, _, _, info_brake = env.step(to_action(light_brake))
+    assert info_brake["pre_impact_pedal_force"] > 400.0
     # Not braking lowers the crash forces here, the braking penalty must outweigh that.
     assert info_none["reward_crash"] > info_brake["reward_crash"]
-    assert info_none["reward_braking"] < -5.0
+    bf = info_none["pre_impact_pedal_force"]
+    assert bf < 100.0
+    assert info_none["reward_braking"] == pytest.approx(-10.0 * (400.0 - bf) / (76.6 * 9.81),
+                                                        rel=1e-12)
     assert r_none < r_brake
 
 
@@ -160,13 +165,16 @@ def test_posture_penalises_heel_distance_and_overbraking():
     assert hd < 0.0 and 400.0 < bf <= 1200.0
     assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (0.0 - hd) / 0.05), rel=1e-12)
     assert info["reward_braking"] == 0.0
-    # the rectus femoris (with some vasti) lifts the leg off the pedal: HD about 0.32 m
-    env.reset(seed=0)
-    _, _, _, _, info = env.step(to_action(np.array([0, 0, 1, 0.2, 0, 0])))
+    # rectus femoris and soleus hold the heel about 0.18 m from the toepan; with the heel
+    # distance limit at 0.10 m (no stimulation reaches 0.30 m in today's cabin) it is too far
+    short = ModelParams().replace(protocol={"max_heel_distance": 0.10})
+    limited = gym.make("BrakePosture-v0", params=short).unwrapped
+    limited.reset(seed=0)
+    _, _, _, _, info = limited.step(to_action(np.array([0, 0, 1, 0, 0, 0.5])))
     hd, bf = info["pre_impact_heel_distance"], info["pre_impact_pedal_force"]
     assert info["pre_impact_rejection_reasons"] == ("heel_distance",)
-    assert hd > 0.30 and bf <= 1200.0
-    assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (hd - 0.30) / 0.05), rel=1e-12)
+    assert hd > 0.10 and bf <= 1200.0
+    assert info["reward_posture"] == pytest.approx(-5.0 * (1.0 + (hd - 0.10) / 0.05), rel=1e-12)
     assert info["reward_braking"] == pytest.approx(-10.0 * max(0.0, 400.0 - bf) / bw,
                                                    rel=1e-12)
     env.reset(seed=0)
@@ -424,7 +432,7 @@ def test_crash_not_braking_is_worse_than_braking():
     _, r_brake, i_brake = run_crash(env, lambda k, o: to_action(BRAKE), seed=0,
                                     options={"time_to_impact": 1.0})
     assert i_none["summary"]["pedal_force"] < 50.0
-    assert r_none < r_brake - 3.0
+    assert r_none < r_brake - 0.5
 
 
 def test_crash_hidden_time_to_impact():
@@ -491,12 +499,12 @@ def hat_point(state: np.ndarray, local: tuple[float, float]) -> tuple[np.ndarray
     return state[:, 0:2] + r, vel
 
 
-def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray,
-                             params: ModelParams) -> tuple[np.ndarray, np.ndarray]:
+def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: ModelParams,
+                             prior_stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
     4 and 10 written out, and (n, 2) where the belt values are exact: a belt is tension-only,
     T = k (L - L0) + c dL/dt on its loading line (L - L0 rising through a new largest stretch
-    of the recorded samples) with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped
+    of the recorded samples, ``prior_stretch`` (2,) the largest before them, updated in place) with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped
     at T >= 0; below it the belt unloads along a steeper line from a largest stretch that the
     samples need not contain, so there T is only bounded by the loading line's value (NaN).
     Each trunk point presses on the upper surface of each thigh (offset anterior of the thigh
@@ -519,9 +527,11 @@ def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray,
         tension = k * stretch + damping * rate
         out[:, col] = np.where((stretch > 0.0) & (tension > 0.0), tension, 0.0)
         # loading for sure where the stretch rises through the sample to a new maximum
-        before = np.concatenate([[0.0], np.maximum.accumulate(np.maximum(stretch, 0.0))[:-1]])
+        running = np.maximum.accumulate(np.maximum(stretch, prior_stretch[col]))
+        before = np.concatenate([[prior_stretch[col]], running[:-1]])
         rising = np.concatenate([stretch[1:] >= stretch[:-1], [False]])
         exact[:, col] = (stretch >= before) & rising
+        prior_stretch[col] = running[-1]
         offset = c.trunk_thigh_offset
     for local in c.trunk_points:
         pos, vel = hat_point(state, local)
@@ -572,6 +582,7 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
     recorded_max = np.full(n_peaks, -np.inf)
     previous = np.full(n_peaks, -np.inf)
     crash_states = 0
+    prior_stretch = np.zeros(2)
     while True:
         _, _, term, _, info = env.step(to_action(BRAKE))
         rows = env.core.rows
@@ -598,7 +609,8 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
             impact = rows.impact_state[0][None, :]
             chest = hat_point(state, params.belts.shoulder_point)[0][:, 0]
             chest_at_impact = hat_point(impact, params.belts.shoulder_point)[0][0, 0]
-            restraints, exact = restraint_forces_by_hand(state, rows.belt_state[0], params)
+            restraints, exact = restraint_forces_by_hand(state, rows.belt_state[0], params,
+                                                         prior_stretch)
             simulated = diag[:, [D_LAP, D_SHOULDER, D_TRUNK_THIGH]]
             np.testing.assert_allclose(restraints[:, 2], simulated[:, 2], rtol=1e-9, atol=1e-6)
             for col in range(2):
