@@ -38,6 +38,7 @@ SURFACE_COLOR = "0.55"
 BELT_COLOR = "tab:olive"
 PRE_IMPACT_COLOR = "tab:blue"
 PEAK_COLOR = "tab:red"
+END_COLOR = "tab:purple"
 
 FORCE_SERIES = (
     ("F_RF", "rearfoot force $F_{RF}$", "tab:orange"),
@@ -148,7 +149,7 @@ def trial_figure(result: Any, params: ModelParams | None = None,
     """Figure of one recorded trial (``simulate_trial(..., record=True)``).
 
     Left: the cabin with the posture at impact (solid) and at the time of peak ankle joint force
-    F_AJ (dashed), each with its belts.  Right: forces (F_RF, F_AT, F_CF, F_AJ, pedal force) and
+    F_AJ (dashed), each with its belts, and at the end of the crash window (dotted).  Right: forces (F_RF, F_AT, F_CF, F_AJ, pedal force) and
     the right ankle angle against time after impact (ms).
 
     ``params`` must be those the trial was simulated with (default: SPEC.md).  Raises
@@ -188,6 +189,13 @@ def trial_figure(result: Any, params: ModelParams | None = None,
         draw_posture(ax_cabin, state[k_peak, :9], params, color=PEAK_COLOR, linestyle="--",
                      label=f"at peak $F_{{AJ}}$ (t = {t_ms:.1f} ms)")
         draw_belts(ax_cabin, state[k_peak, :9], params, linestyle="--")
+    last = len(time) - 1
+    if crashed and last > start and last != k_peak and np.all(np.isfinite(state[last, :9])):
+        # where the body ends up: late motion (a torso still pitching, a pelvis leaving the
+        # seat) shows here, not at the force peak
+        t_ms = 1e3 * (time[last] - time[start])
+        draw_posture(ax_cabin, state[last, :9], params, color=END_COLOR, linestyle=":",
+                     label=f"end of the crash window (t = {t_ms:.0f} ms)", lw=2.0)
     ax_cabin.set_aspect("equal", adjustable="datalim")
     ax_cabin.set_xlabel("x, forward (m)")
     ax_cabin.set_ylabel("y, up (m)")
