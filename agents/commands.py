@@ -255,6 +255,9 @@ def _add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
                    help="seed of the random baseline and of CMA-ES (default: 0)")
     p.add_argument("--cmaes-evaluations", type=int_at_least(1), metavar="K",
                    help="CMA-ES candidates per search (default: 960 posture, 240 crash)")
+    p.add_argument("--model", choices=("final", "best"), default="final",
+                   help="the run's final model or its best on the held-out evaluations "
+                        "during training (default: final)")
 
 
 def _run_evaluate(args: argparse.Namespace) -> int:
@@ -264,7 +267,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
         result = evaluate(args.out, model_dir=args.model_dir, baseline=args.baseline,
                           env_id=args.env, episodes=args.episodes, study_dir=args.study,
                           env_kwargs=parse_env_options(args.env_option), seed=args.seed,
-                          cmaes_evaluations=args.cmaes_evaluations)
+                          cmaes_evaluations=args.cmaes_evaluations, which=args.model)
     except EvaluationError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
@@ -376,10 +379,11 @@ def _demo_agents(out: Path, study_dir: Path, ppo_steps: int, cmaes_evaluations: 
     rate = "n/a" if run.steps_per_second is None else f"{run.steps_per_second:.0f}"
     print(f"     {run.num_timesteps} env steps in {run.total_wall_time_s:.0f} s ({rate} steps/s)"
           f"; model: {run.model_path}; record: {run.out_dir / 'run.json'}")
-    print(f"5/5  evaluation on {DEMO_EPISODES} held-out episodes: PPO, random, CMA-ES "
-          f"({cmaes_evaluations} candidates)")
+    print(f"5/5  evaluation on {DEMO_EPISODES} held-out episodes: PPO (its best model), "
+          f"random, CMA-ES ({cmaes_evaluations} candidates)")
     rows = []
-    for name, kwargs in (("ppo", {"model_dir": run.out_dir}),
+    # PPO's best model on its held-out evaluations, as CMA-ES reports its best candidate.
+    for name, kwargs in (("ppo", {"model_dir": run.out_dir, "which": "best"}),
                          ("random", {"baseline": "random", "env_id": env_id}),
                          ("cmaes", {"baseline": "cmaes", "env_id": env_id,
                                     "cmaes_evaluations": cmaes_evaluations})):

@@ -549,13 +549,15 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
              baseline: str | None = None, env_id: str | None = None, episodes: int = 20,
              study_dir: str | os.PathLike[str] | None = None,
              env_kwargs: Mapping[str, Any] | None = None, seed: int = 0,
-             cmaes_evaluations: int | None = None) -> EvaluationResult:
+             cmaes_evaluations: int | None = None, which: str = "final") -> EvaluationResult:
     """Evaluate a trained run (``model_dir``) or a ``baseline`` on ``episodes`` held-out
     episodes and write the outputs listed in the module docstring to ``out_dir``.
 
     ``env_id`` and ``env_kwargs`` default to the run's (a baseline needs ``env_id``; a run
     refuses another environment).  ``seed``: the random baseline's draw and the CMA-ES seed.
     ``cmaes_evaluations``: the CMA-ES budget per search (default :data:`CMAES_EVALUATIONS`).
+    ``which``: the run's ``"final"`` model or its EvalCallback ``"best"`` (on a fixed context
+    the latter is the analogue of CMA-ES's best candidate seen).
     """
     t0 = time.perf_counter()
     if (model_dir is None) == (baseline is None):
@@ -569,7 +571,7 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     note: dict[str, Any] = {}
     if model_dir is not None:
         try:
-            trained = load_trained(model_dir)
+            trained = load_trained(model_dir, which)
         except TrainError as exc:
             raise EvaluationError(str(exc)) from None
         if env_id is not None and env_id != trained.env_id:
@@ -579,7 +581,7 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
         kwargs = {**trained.env_kwargs, **dict(env_kwargs or {})}
         policy: Any = trained
         args = trained.record["arguments"]
-        name = f"{args['algo']} ({Path(model_dir).name}, seed {args['seed']})"
+        name = f"{args['algo']} ({Path(model_dir).name}, seed {args['seed']}, {which} model)"
         note = {"run": str(model_dir), "trained_timesteps": trained.record.get("num_timesteps")}
     else:
         if baseline not in BASELINES:

@@ -35,8 +35,9 @@ Layout of ``DIR``:
     ``rngs`` (the environments' generators) files, and a ``.json`` marker written last: an
     interrupted run continues from the newest complete checkpoint when the same command is run
     again, up to the same total number of steps.  Older checkpoints are removed.
-``best/best_model.zip``, ``evaluations.npz``
-    The EvalCallback's best model and log (of the last invocation).
+``best/best_model.zip``, ``best/vecnormalize.pkl``, ``evaluations.npz``
+    The EvalCallback's best model with the normalisation it was evaluated with, and its log
+    (of the last invocation).
 ``eval.csv``
     Every evaluation of every invocation: env steps, wall time (s, summed over invocations),
     mean and SD of the held-out episode returns.
@@ -109,6 +110,10 @@ RUN_JSON = "run.json"
 MODEL = "model.zip"
 VECNORMALIZE = "vecnormalize.pkl"
 CHECKPOINT_DIR = "checkpoints"
+BEST_DIR = "best"
+BEST_MODEL = "best_model.zip"
+MODELS = ("final", "best")
+"""Which model of a run to load: the final one or the EvalCallback's best."""
 EVAL_CSV = "eval.csv"
 LOCK = ".lock"
 _PREFIX = "model"
@@ -435,7 +440,16 @@ def _make_checkpoint_callback(directory: Path, every_calls: int) -> Any:
 
 def _make_eval_callback(out: Path, eval_env: Any, every_calls: int, episodes: int,
                         wall_offset: float, t_start: float) -> Any:
-    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class SaveBestNormalization(BaseCallback):
+        """Beside ``best/best_model.zip``: the normalisation statistics it was evaluated with."""
+
+        def _on_step(self) -> bool:
+            norm = self.model.get_vec_normalize_env()
+            if norm is not None:
+                norm.save(str(out / BEST_DIR / VECNORMALIZE))
+            return True
 
     class HeldOutEval(EvalCallback):
         """EvalCallback on the same held-out episodes every time (seeds EVAL_SEED_START + k),
@@ -453,8 +467,9 @@ def _make_eval_callback(out: Path, eval_env: Any, every_calls: int, episodes: in
             return result
 
     callback = HeldOutEval(eval_env, n_eval_episodes=episodes, eval_freq=every_calls,
-                           best_model_save_path=str(out / "best"), log_path=str(out),
-                           deterministic=True, verbose=0)
+                           best_model_save_path=str(out / BEST_DIR), log_path=str(out),
+                           deterministic=True, verbose=0,
+                           callback_on_new_best=SaveBestNormalization())
     # After a resume, best/ is replaced only by a model better than every earlier evaluation.
     earlier = [row["mean_return"] for row in read_eval_curve(out)]
     if earlier:
@@ -735,8 +750,12 @@ class TrainedPolicy:
         return np.asarray(actions, dtype=np.float64)
 
 
-def load_trained(run_dir: str | os.PathLike[str]) -> TrainedPolicy:
-    """The final model of a finished ``brake-env train`` directory."""
+def load_trained(run_dir: str | os.PathLike[str], which: str = "final") -> TrainedPolicy:
+    """The final model of a finished ``brake-env train`` directory, or (``which="best"``) the
+    EvalCallback's best one (``best/``: the model and the normalisation it was evaluated
+    with)."""
+    if which not in MODELS:
+        raise TrainError(f"which must be one of {MODELS}, got {which!r}")
     out = Path(run_dir)
     try:
         record = json.loads((out / RUN_JSON).read_text(encoding="utf-8"))
@@ -747,10 +766,13 @@ def load_trained(run_dir: str | os.PathLike[str]) -> TrainedPolicy:
     if not record.get("finished") or not (out / MODEL).exists():
         raise TrainError(f"the training run in {out} has not finished: run the same "
                          "'brake-env train' command again to complete it")
-    model = _algo_class(args["algo"]).load(str(out / MODEL), device="cpu")
+    folder, name = (out, MODEL) if which == "final" else (out / BEST_DIR, BEST_MODEL)
+    if not (folder / name).exists():
+        raise TrainError(f"{out} has no {which} model ({folder / name})")
+    model = _algo_class(args["algo"]).load(str(folder / name), device="cpu")
     normalizer = None
-    if (out / VECNORMALIZE).exists():
-        with open(out / VECNORMALIZE, "rb") as fh:
+    if (folder / VECNORMALIZE).exists():
+        with open(folder / VECNORMALIZE, "rb") as fh:
             normalizer = pickle.load(fh)
         normalizer.training = False
     return TrainedPolicy(model, normalizer, args["env_id"], dict(args["env_kwargs"]), record)

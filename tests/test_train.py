@@ -113,6 +113,19 @@ def test_reload_evaluates_identically_and_the_seed_decides_the_model(ppo_runs, t
     np.testing.assert_array_equal(policy.act(obs), manual)
 
 
+def test_best_model_reloads_with_its_normalisation_and_reproduces_its_evaluation(ppo_runs,
+                                                                                  tmp_path):
+    out, _ = ppo_runs["a"]
+    assert (out / "best" / "vecnormalize.pkl").is_file()
+    best = evaluate(tmp_path, model_dir=out, episodes=2, which="best")
+    # the default context is fixed, so the held-out test episodes are those of the
+    # EvalCallback (float32 rewards there)
+    logged = max(row["mean_return"] for row in tr.read_eval_curve(out))
+    assert best.summary["mean_return"] == pytest.approx(logged, rel=1e-6)
+    with pytest.raises(tr.TrainError, match="which must be one of"):
+        tr.load_trained(out, "last")
+
+
 def test_finished_run_is_not_trained_again(ppo_runs, small):
     out, summary = ppo_runs["a"]
     before = (out / "model.zip").read_bytes()

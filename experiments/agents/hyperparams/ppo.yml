@@ -9,7 +9,7 @@ BrakePosture-v0:
   n_envs: 32
   # Tuned (README "Tuning", run ppo2): a wide start (sigma 1 in action units) reaches the
   # muscles that the optimum switches fully on or off; lr and clip sized for bandit updates.
-  n_timesteps: !!float 3.6e4
+  n_timesteps: !!float 3e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 8
@@ -25,7 +25,7 @@ BrakePosture-v0:
 BrakeCrash-v0:
   # 100 Hz control, ~115 steps per episode; 32 rows stepped in one compiled call.
   n_envs: 32
-  n_timesteps: !!float 2e6
+  n_timesteps: !!float 1.2e6
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 128

@@ -9,7 +9,7 @@ BrakePosture-v0:
   # bonus and a low entropy target, so the policy's noise does not push the mean away from the
   # optimum, which lies on the braking and heel-distance constraints.
   n_envs: 16
-  n_timesteps: !!float 2.4e4
+  n_timesteps: !!float 2.2e4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   buffer_size: 100000
@@ -26,7 +26,7 @@ BrakePosture-v0:
 
 BrakeCrash-v0:
   n_envs: 16
-  n_timesteps: !!float 5e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   buffer_size: 300000
