@@ -289,7 +289,14 @@ class BeltParams:
     lap_point: tuple[float, float] = (0.12, 0.10)
     lap_strain_at_reference: float = 0.15
     shoulder_anchor: tuple[float, float] = (-1.10, 0.95)
-    shoulder_point: tuple[float, float] = (0.11, 0.30)
+    shoulder_point: tuple[float, float] = (0.10, 0.40)
+    """[default changed, SPEC section 10] Body point of the shoulder belt (HAT frame, m): the
+    sagittal resultant of a diagonal belt that crosses the chest from the clavicle to the lower
+    ribs, near mid-sternum (restraints.md sections 5-6).  SPEC section 4's substernum
+    (0.11, 0.30), kept by the ``hardin2004`` preset, lies 7 mm below the rigid HAT's centre of
+    mass (0.307 m up the trunk), so that belt stops the centre of mass but has no lever arm
+    against pitch: the lap belt, 0.2 m below it, spins the HAT forward at up to 21 rad/s and
+    its hip end swings 20-35 cm up out of the seat after the pulse."""
     shoulder_strain_at_reference: float = 1.00
     reference_force: float = 11120.0
     lap_stiffness: float = 0.0
@@ -538,7 +545,7 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     "hardin2004": {
         "belts": {"damping_ratio": 0.0, "unloading_ratio": 1.0, "lap_stiffness": 0.0,
-                  "shoulder_stiffness": 0.0},
+                  "shoulder_stiffness": 0.0, "shoulder_point": (0.11, 0.30)},
         "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
                      "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0},
     },
@@ -549,10 +556,10 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 """Named restraint sets (parameter overrides applied by :meth:`ModelParams.with_restraints`):
 
 - ``default``: the publication's belt stiffness (15 % and 100 % elongation at 11,120 N) with
-  webbing hysteresis and damping, the trunk-thigh contact and seat cushions that bottom out
-  beyond their 2 cm travel (SPEC section 10).
-- ``hardin2004``: the publication's lossless springs, no trunk-thigh contact, linear seat
-  cushions without bottoming (SPEC section 4).
+  webbing hysteresis and damping, the shoulder belt's resultant at mid-sternum, the trunk-thigh
+  contact and seat cushions that bottom out beyond their 2 cm travel (SPEC section 10).
+- ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
+  linear seat cushions without bottoming (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
   50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
   damping, contact and cushions.

@@ -371,7 +371,10 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     assert (c.friction, c.friction_velocity) == (1.0, 0.210)
     b = p.belts
     assert (b.lap_anchor, b.shoulder_anchor) == ((-0.95, 0.10), (-1.10, 0.95))
-    assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.11, 0.30))
+    # [default changed] the shoulder belt's resultant at mid-sternum; the publication's
+    # substernum stays in the hardin2004 preset
+    assert (b.lap_point, b.shoulder_point) == ((0.12, 0.10), (0.10, 0.40))
+    assert p.with_restraints("hardin2004").belts.shoulder_point == (0.11, 0.30)
     assert (b.lap_strain_at_reference, b.shoulder_strain_at_reference) == (0.15, 1.00)
     assert b.reference_force == 11120.0 and b.slack == 0.0
     # [default changed] webbing hysteresis and damping (SPEC section 10, restraints.md section

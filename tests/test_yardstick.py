@@ -12,7 +12,7 @@ import pytest
 import brake_env  # noqa: F401
 from agents import yardstick as ys
 
-BUDGET = 96
+BUDGET = 144
 """Reduced posture budget: 8 generations of 12, about 5 s on 2 cores."""
 CRASH_KWARGS = {"time_to_impact_range": (0.2, 0.3)}
 CRASH_SEEDS = [0, 1]
