@@ -34,7 +34,9 @@ Layout of ``DIR``:
     ``model_<steps>_steps.zip`` with its ``vecnormalize``, ``replay_buffer`` (SAC) and
     ``rngs`` (the environments' generators) files, and a ``.json`` marker written last: an
     interrupted run continues from the newest complete checkpoint when the same command is run
-    again, up to the same total number of steps.  Older checkpoints are removed.
+    again, up to the same total number of steps.  Older checkpoints are removed.  The
+    continued run is not bitwise the uninterrupted one: the work since the checkpoint is done
+    again from a fresh reset of the environments (with their saved generators).
 ``best/best_model.zip``, ``best/vecnormalize.pkl``, ``evaluations.npz``
     The EvalCallback's best model with the normalisation it was evaluated with, and its log
     (of the last invocation).

@@ -27,6 +27,14 @@ BrakePosture-v0:
   batch_size: 8
   n_epochs: 1
   policy_kwargs: "dict(net_arch=[8])"
+BrakeCrash-v0:
+  n_envs: 4
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  n_steps: 16
+  batch_size: 32
+  n_epochs: 1
+  policy_kwargs: "dict(net_arch=[8])"
 """
 
 
@@ -129,6 +137,24 @@ def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
         assert rows["reward"].sum() == pytest.approx(result.episodes["episode_return"].iloc[e])
         # stimulation 1 arrives after the neural delay (30 ms)
         assert rows["u_vasti"].iloc[0] < 0.5 and rows["u_vasti"].iloc[-1] == 1.0
+
+
+def test_trained_crash_policy_gets_its_time_series(tmp_path):
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY, encoding="utf-8")
+    run = tmp_path / "run"
+    tr.train(run, "ppo", "BrakeCrash-v0", 64, 0, env_kwargs=CRASH_KWARGS, hyperparams_file=hp,
+             eval_freq=64, eval_episodes=2, progress=False)
+    result = ev.evaluate(tmp_path / "eval", model_dir=run, episodes=2)
+    assert result.env_id == "BrakeCrash-v0" and result.timeseries is not None
+    assert (tmp_path / "eval" / "timeseries.png").is_file()
+    # after the neural delay (3 steps) the stimulations follow the observations: a
+    # closed-loop policy, not a constant one
+    late = result.timeseries.loc[result.timeseries["step"] > 5]
+    u = late[[f"u_{m}" for m in ("glutei", "vasti", "soleus")]].to_numpy()
+    assert np.ptp(u, axis=0).max() > 0.0
+    np.testing.assert_allclose(result.timeseries.groupby("episode")["reward"].sum(),
+                               result.episodes["episode_return"], rtol=1e-9)
 
 
 @pytest.mark.parametrize(("argv", "message"), [
