@@ -149,8 +149,9 @@ def trial_figure(result: Any, params: ModelParams | None = None,
     """Figure of one recorded trial (``simulate_trial(..., record=True)``).
 
     Left: the cabin with the posture at impact (solid) and at the time of peak ankle joint force
-    F_AJ (dashed), each with its belts, and at the end of the crash window (dotted).  Right: forces (F_RF, F_AT, F_CF, F_AJ, pedal force) and
-    the right ankle angle against time after impact (ms).
+    F_AJ (dashed), each with its belts, and at the end of the crash window (dotted).  Right:
+    forces (F_RF, F_AT, F_CF, F_AJ, pedal force) and the right ankle angle against time after
+    impact (ms).
 
     ``params`` must be those the trial was simulated with (default: SPEC.md).  Raises
     ValueError if the result carries no record.

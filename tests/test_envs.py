@@ -28,9 +28,9 @@ from brake_env.simulator.derivative import (
     D_LAP,
     D_MUSCLE,
     D_PENETRATION,
-    D_SEAT_PENETRATION,
     D_REAR_X,
     D_REAR_Y,
+    D_SEAT_PENETRATION,
     D_SHANK_UX,
     D_SHANK_UY,
     D_SHOULDER,
@@ -504,9 +504,10 @@ def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: 
     """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
     4 and 10 written out, and (n, 2) where the belt values are exact: a belt is tension-only,
     T = k (L - L0) + c dL/dt on its loading line (L - L0 rising through a new largest stretch
-    of the recorded samples, ``prior_stretch`` (2,) the largest before them, updated in place) with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped
-    at T >= 0; below it the belt unloads along a steeper line from a largest stretch that the
-    samples need not contain, so there T is only bounded by the loading line's value (NaN).
+    of the recorded samples, ``prior_stretch`` (2,) the largest before them, updated in place)
+    with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped at T >= 0; below it
+    the belt unloads along a steeper line from a largest stretch that the samples need not
+    contain, so there T is only bounded by the loading line's value.
     Each trunk point presses on the upper surface of each thigh (offset anterior of the thigh
     axis, within the range along it from the hip, at most 3 offsets deep) with
     max(0, k p + c p_dot), stiffened beyond the stop depth."""

@@ -249,8 +249,9 @@ def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, max_stretch, sti
     T = T_load(e_max) - r k (e_max - e) (r = ``unloading_ratio``; r = 1 is an elastic spring,
     r > 1 returns only part of the stored energy and leaves a set; paid-out webbing is never
     recovered).  Plus c dL/dt while the webbing carries load, the total clamped at T >= 0 so a
-    damper never pulls a belt that is paying back (and at the load limit).  Returns (fx, fy, T) of the force on the
-    body point (N) and e (m).  A non-positive rest length means the belt is not locked."""
+    damper never pulls a belt that is paying back (and at the load limit).  Returns
+    (fx, fy, T) of the force on the body point (N) and e (m).  A non-positive rest length
+    means the belt is not locked."""
     if rest_length <= 0.0:
         return 0.0, 0.0, 0.0, 0.0
     dx = anchor_x - px
