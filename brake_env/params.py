@@ -215,6 +215,17 @@ class ContactParams:
     """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
     4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
     calibration (experiments/calibration) moved both 10.8 cm deeper."""
+    upper_back_height: float = 0.48
+    """[default added, SPEC section 10] Height (m, along the trunk from the hip) of one more
+    back element, at the shoulder blades, on the line through the two back points and
+    ``upper_back_clearance`` in front of it, with the back's law: with L5 and T4 alone the
+    upper trunk (T4 is 0.40 m up, the shoulders 0.49 m) passes through the seat back when
+    strong hip extensors recline it over the seat back, in 10 % of random stimulations.
+    0 = the publication's two back elements."""
+    upper_back_clearance: float = 0.01
+    """The shoulder-blade element sits this far (m) in front of the back line, so it does not
+    touch the seat back in an upright posture: the publication's two elements carry the back
+    at rest and while braking."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
     seat_cushion_travel: float = 0.020
@@ -547,7 +558,8 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "belts": {"damping_ratio": 0.0, "unloading_ratio": 1.0, "lap_stiffness": 0.0,
                   "shoulder_stiffness": 0.0, "shoulder_point": (0.11, 0.30)},
         "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
-                     "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0},
+                     "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0,
+                     "upper_back_height": 0.0},
     },
     "realistic1992": {
         "belts": {"lap_stiffness": 100e3, "shoulder_stiffness": 50e3},
@@ -557,9 +569,10 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 
 - ``default``: the publication's belt stiffness (15 % and 100 % elongation at 11,120 N) with
   webbing hysteresis and damping, the shoulder belt's resultant at mid-sternum, the trunk-thigh
-  contact and seat cushions that bottom out beyond their 2 cm travel (SPEC section 10).
+  contact, a shoulder-blade back element and seat cushions that bottom out beyond their 2 cm
+  travel (SPEC section 10).
 - ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
-  linear seat cushions without bottoming (SPEC section 4).
+  linear seat cushions without bottoming, two back elements (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
   50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
   damping, contact and cushions.
@@ -693,7 +706,8 @@ def _validate(p: ModelParams) -> None:
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
-    for attr in ("seat_cushion_travel", "seat_bottoming_ratio", "trunk_thigh_offset",
+    for attr in ("upper_back_height", "upper_back_clearance", "seat_cushion_travel",
+                 "seat_bottoming_ratio", "trunk_thigh_offset",
                  "trunk_thigh_stiffness", "trunk_thigh_damping",
                  "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))

@@ -398,7 +398,7 @@ def test_element_layout():
     params = ModelParams()
     el = element_table(params)
     seg = el[:, EL_SEG].astype(int)
-    assert el.shape == (22 + 22 + 30 + 30 + 2, EL_COLUMNS)
+    assert el.shape == (22 + 22 + 30 + 30 + 3, EL_COLUMNS)
     heel, toe, plantar = -0.0583, 0.1577, -0.0683
     span = toe - heel
     for foot in (SEG_FOOT_R, SEG_FOOT_L):
@@ -438,11 +438,16 @@ def test_element_layout():
         assert np.all(rows[:, EL_P1] == 657.12) and np.all(rows[:, EL_P2] == 57.92)
         assert np.all(rows[:, EL_SURFACES] == 1 << SEAT_PAN)
     hat = el[seg == SEG_HAT]
-    assert len(hat) == 2
+    assert len(hat) == 3
     # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
     # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
-    # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it)
-    assert sorted(map(tuple, hat[:, [EL_LX, EL_LY]])) == [(-0.208, 0.40), (-0.198, 0.08)]
+    # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it);
+    # the shoulder-blade element 0.48 m up, on the L5-T4 line (x = -0.198 - 0.01 * 0.40 / 0.32
+    # = -0.2105 there) and 1 cm in front of it
+    assert sorted(map(tuple, hat[:2, [EL_LX, EL_LY]])) == [(-0.208, 0.40), (-0.198, 0.08)]
+    assert hat[2, EL_LX] == pytest.approx(-0.2005, rel=1e-12) and hat[2, EL_LY] == 0.48
+    publication = element_table(params.with_restraints("hardin2004"))
+    assert (publication[:, EL_SEG] == SEG_HAT).sum() == 2
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
     assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)

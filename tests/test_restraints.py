@@ -231,3 +231,22 @@ def test_airbag_holds_the_torso_that_a_load_limiter_lets_go():
     assert bag["chest_excursion"] < alone["chest_excursion"] - 0.02
     assert bag["torso_pitch"] < alone["torso_pitch"] - 5.0
     assert bag["max_penetration"] < 0.1
+
+
+def test_a_reclined_trunk_lies_on_the_seat_back_not_through_it():
+    """Strong hip extensors recline the trunk: with L5 and T4 alone (the publication's back) the
+    upper trunk passes through the seat back (the shoulder ends on or behind its surface); the
+    shoulder-blade element keeps it in front, about a trunk's depth."""
+    from brake_env.model.body import segment_points
+
+    def shoulder_gap(params):
+        r = simulate_trial([0.893, 0.821, 0.325, 0.042, 0.102, 0.861], params=params,
+                           crash="none", record=True)
+        shoulder = segment_points(r.record.state[-1, :9], params)["shoulder"]
+        (ax, ay), (bx, by) = params.cabin.seat_back
+        length = math.hypot(bx - ax, by - ay)
+        normal = np.array([-(by - ay), bx - ax]) / length          # forward, into the cabin
+        return float((shoulder - np.array([ax, ay])) @ normal)
+
+    assert shoulder_gap(ModelParams()) > 0.10
+    assert shoulder_gap(ModelParams().replace(contacts={"upper_back_height": 0.0})) < 0.02

@@ -104,7 +104,7 @@ def element_table(params: ModelParams) -> np.ndarray:
     # it does not pass under it.
     back_law = (LAW_LINEAR, c.back_stiffness, c.back_damping,
                 *_bottoming(c, c.back_stiffness, c.back_damping))
-    for x, y in c.back_points:
+    for x, y in (*c.back_points, *upper_back_points(c)):
         rows.append((SEG_HAT, x, y, *back_law, (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER))
     if c.knee_bolster:
         # the front of each knee, on the thigh axis just beyond the knee joint
@@ -117,6 +117,17 @@ def element_table(params: ModelParams) -> np.ndarray:
                      c.airbag_force_limit, c.wheel_rim_depth, c.wheel_rim_stiffness,
                      1 << STEERING_WHEEL, GROUP_RESTRAINT))
     return np.array(rows, dtype=np.float64)
+
+
+def upper_back_points(c) -> list[tuple[float, float]]:
+    """HAT-frame point (m) of the shoulder-blade element (``contacts.upper_back_height``; none
+    at height 0): on the line through the first two back points, ``upper_back_clearance``
+    anterior of it."""
+    if c.upper_back_height <= 0.0 or len(c.back_points) < 2:
+        return []
+    (x0, y0), (x1, y1) = c.back_points[0], c.back_points[1]
+    x = x0 + (x1 - x0) * (c.upper_back_height - y0) / (y1 - y0)
+    return [(x + c.upper_back_clearance, c.upper_back_height)]
 
 
 def _bottoming(c, stiffness: float, damping: float) -> tuple[float, float, float]:
