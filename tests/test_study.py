@@ -168,10 +168,14 @@ def test_resume_after_max_chunks_and_damage(reference, tmp_path):
     assert t["runs"] == 2 and t["chunks_computed"] == 4
     assert t["total_wall_time_s"] > t["wall_time_s"] > 0
 
-    # Flip one byte inside a data page of chunk 0: the page checksum catches it.
+    # Flip one byte inside a data page of chunk 0 (the middle of its largest column chunk, away
+    # from the page headers, which the checksums do not cover): the page checksum catches it.
     c0 = d / "chunks" / "chunk-00000.parquet"
     raw = bytearray(c0.read_bytes())
-    raw[len(raw) // 3] ^= 0xFF
+    group = pq.ParquetFile(c0).metadata.row_group(0)
+    largest = max((group.column(k) for k in range(group.num_columns)),
+                  key=lambda col: col.total_compressed_size)
+    raw[largest.data_page_offset + largest.total_compressed_size // 2] ^= 0xFF
     c0.write_bytes(bytes(raw))
     again = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
     assert again.chunks_recomputed == 1 and again.chunks_computed == 1
