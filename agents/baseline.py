@@ -59,6 +59,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from agents.run_dirs import stored_run
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.protocol import REJECTION_REASONS, STIMULATION_COLUMNS, result_columns
@@ -303,32 +304,8 @@ _IDENTITY_LABELS = {
 
 def _check_manifest(out_dir: Path, identity: dict[str, Any]) -> dict[str, Any] | None:
     """The stored manifest if it matches ``identity``; None for a new directory."""
-    path = out_dir / MANIFEST
-    if not path.exists():
-        leftovers = [name for name in (CHUNK_DIR, TRIALS, STUDY) if (out_dir / name).exists()]
-        if leftovers:
-            raise StudyError(f"{out_dir} holds {', '.join(leftovers)} but no {MANIFEST}: it is "
-                             "not a study directory this program can resume; use another --out "
-                             "directory")
-        return None
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-        stored = manifest["arguments"]
-        if not isinstance(stored, dict):
-            raise TypeError("'arguments' is not an object")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise StudyError(f"{path} is unreadable or damaged ({exc}); delete {out_dir} to start "
-                         "the study afresh") from None
-    diffs = []
-    for key, label in _IDENTITY_LABELS.items():
-        if stored.get(key) != identity[key]:
-            diffs.append(f"{label}: {stored.get(key)!r} in the directory, {identity[key]!r} "
-                         "requested")
-    if diffs:
-        raise StudyError(f"{out_dir} already holds a study with different arguments ("
-                         + "; ".join(diffs) + "). Run it with its own arguments to resume it, "
-                         "or use another --out directory")
-    return manifest
+    return stored_run(out_dir, MANIFEST, identity, _IDENTITY_LABELS, (CHUNK_DIR, TRIALS, STUDY),
+                      "a study", StudyError)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -67,6 +67,7 @@ from typing import Any
 import numpy as np
 
 import brake_env  # noqa: F401  (registers the environments)
+from agents.run_dirs import stored_run
 from brake_env.registration import ENV_IDS
 
 __all__ = [
@@ -356,31 +357,8 @@ _IDENTITY_LABELS = {
 
 def _check_run_dir(out: Path, identity: dict[str, Any]) -> dict[str, Any] | None:
     """The stored run record if its arguments match ``identity``; None for a new directory."""
-    path = out / RUN_JSON
-    if not path.exists():
-        leftovers = [n for n in (MODEL, CHECKPOINT_DIR) if (out / n).exists()]
-        if leftovers:
-            raise TrainError(f"{out} holds {', '.join(leftovers)} but no {RUN_JSON}: it is not "
-                             "a training run this program can resume; use another --out")
-        return None
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-        stored = record["arguments"]
-        if not isinstance(stored, dict):
-            raise TypeError("'arguments' is not an object")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise TrainError(f"{path} is unreadable or damaged ({exc}); delete {out} to train "
-                         "afresh") from None
-    diffs = []
-    for key, label in _IDENTITY_LABELS.items():
-        if stored.get(key) != identity[key]:
-            diffs.append(f"{label}: {stored.get(key)!r} in the directory, {identity[key]!r} "
-                         "requested")
-    if diffs:
-        raise TrainError(f"{out} already holds a training run with different arguments ("
-                         + "; ".join(diffs) + "). Run it with its own arguments to resume it, "
-                         "or use another --out directory")
-    return record
+    return stored_run(out, RUN_JSON, identity, _IDENTITY_LABELS, (MODEL, CHECKPOINT_DIR),
+                      "a training run", TrainError)
 
 
 @contextlib.contextmanager

@@ -53,8 +53,9 @@ def reference(tmp_path_factory):
 
 
 def test_study_registered():
-    assert {"study", "report", "simulate", "params"} <= set(COMMANDS)
+    # the CLI imports its command modules when it builds its parser
     assert main(["study", "--help"]) == 0
+    assert {"study", "report", "simulate", "params"} <= set(COMMANDS)
 
 
 def test_stimulations_deterministic_and_uniform():

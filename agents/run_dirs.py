@@ -1,0 +1,43 @@
+"""Output directories that a rerun resumes (the baseline study, training runs): the one rule for
+recognising a directory's run and refusing other arguments with a message that names them."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+
+def stored_run(out: Path, record_name: str, identity: Mapping[str, Any],
+               labels: Mapping[str, str], leftover_names: Sequence[str], what: str,
+               error: type[Exception]) -> dict[str, Any] | None:
+    """The JSON record ``out / record_name`` if its ``"arguments"`` match ``identity`` on every
+    key of ``labels``; None for a new directory.
+
+    Raises ``error`` when the directory holds any of ``leftover_names`` without the record (not
+    a run this program can resume), when the record is unreadable, or when the arguments differ
+    (the message names each differing argument by its label, with both values).  ``what``
+    names the run in messages ("a study", "a training run")."""
+    path = out / record_name
+    if not path.exists():
+        leftovers = [name for name in leftover_names if (out / name).exists()]
+        if leftovers:
+            raise error(f"{out} holds {', '.join(leftovers)} but no {record_name}: it is not "
+                        f"{what} this program can resume; use another --out directory")
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        stored = record["arguments"]
+        if not isinstance(stored, dict):
+            raise TypeError("'arguments' is not an object")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise error(f"{path} is unreadable or damaged ({exc}); delete {out} to start "
+                    "afresh") from None
+    diffs = [f"{label}: {stored.get(key)!r} in the directory, {identity[key]!r} requested"
+             for key, label in labels.items() if stored.get(key) != identity[key]]
+    if diffs:
+        raise error(f"{out} already holds {what} with different arguments ("
+                    + "; ".join(diffs) + "). Run it with its own arguments to resume it, "
+                    "or use another --out directory")
+    return record
