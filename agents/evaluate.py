@@ -41,6 +41,7 @@ import pandas as pd
 
 import brake_env  # noqa: F401  (registers the environments)
 from agents.train import TEST_SEED_START, TrainError, load_trained
+from agents.yardstick import info_row
 from brake_env.params import MUSCLE_NAMES
 from brake_env.registration import ENV_IDS
 from brake_env.risk import OUTPUTS, RiskMap, paper_risk_map
@@ -173,23 +174,6 @@ def _baseline_policy(name: str, env_id: str, env_kwargs: dict[str, Any], seeds: 
 # ---------------------------------------------------------------------------------------------
 
 
-def _info_row(info: Mapping[str, Any], i: int) -> dict[str, Any]:
-    """Row i of a batched Gymnasium info dict (masked-out entries and masks dropped)."""
-    out: dict[str, Any] = {}
-    for key, values in info.items():
-        if key.startswith("_"):
-            continue
-        mask = info.get(f"_{key}")
-        if mask is not None and not mask[i]:
-            continue
-        if isinstance(values, Mapping):
-            out[key] = _info_row(values, i)
-        else:
-            v = values[i]
-            out[key] = v.item() if isinstance(v, np.generic) else v
-    return out
-
-
 def _make_env(env_id: str, n: int, env_kwargs: Mapping[str, Any]) -> Any:
     import gymnasium as gym
     from gymnasium.vector import AutoresetMode
@@ -237,7 +221,7 @@ def play(env_id: str, env_kwargs: Mapping[str, Any], policy: Any, seeds: list[in
                 for i in live:
                     series.append(_series_row(info, int(i), step, float(rewards[i])))
             for i in live[(terminated | truncated)[live]]:
-                summaries[i] = _info_row(info["summary"], int(i))
+                summaries[i] = info_row(info["summary"], int(i))
                 done[i] = True
     finally:
         env.close()

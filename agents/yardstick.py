@@ -91,7 +91,7 @@ class YardstickResult:
     seeds: list[int] = field(default_factory=list)
 
 
-def _row(info: Mapping[str, Any], i: int) -> dict[str, Any]:
+def info_row(info: Mapping[str, Any], i: int) -> dict[str, Any]:
     """Sub-environment i's entries of a batched Gymnasium info dict (masks dropped)."""
     out: dict[str, Any] = {}
     for key, values in info.items():
@@ -101,7 +101,7 @@ def _row(info: Mapping[str, Any], i: int) -> dict[str, Any]:
         if mask is not None and not mask[i]:
             continue
         if isinstance(values, Mapping):
-            out[key] = _row(values, i)
+            out[key] = info_row(values, i)
         else:
             v = values[i]
             out[key] = v.item() if isinstance(v, np.generic) else v
@@ -193,7 +193,7 @@ def best_posture_stimulation(context: Mapping[str, Any] | None = None, *,
             k = int(np.argmax(rewards))
             history.append(float(rewards[k]))
             if best is None or rewards[k] > best[0]:
-                best = (float(rewards[k]), actions[k].copy(), _row(info, k))
+                best = (float(rewards[k]), actions[k].copy(), info_row(info, k))
             es.tell(candidates, list(-rewards))
     finally:
         batch.close()
@@ -218,7 +218,7 @@ def relaxed_reward(context: Mapping[str, Any] | None = None, *,
         rewards, info = batch(action)
     finally:
         batch.close()
-    result = _posture_result(action[0], rewards[0], _row(info, 0), _raw(env_kwargs))
+    result = _posture_result(action[0], rewards[0], info_row(info, 0), _raw(env_kwargs))
     result.episodes = 1
     result.wall_time = time.perf_counter() - t0
     result.context = dict(context) if context is not None else None
@@ -282,7 +282,7 @@ class _CrashBatch:
                 terms[live, j] += info[name][live]
             ended = live & (terminated | truncated)
             for i in np.flatnonzero(ended):
-                summaries[i] = _row(info["summary"], int(i)) if "summary" in info else {}
+                summaries[i] = info_row(info["summary"], int(i)) if "summary" in info else {}
             done |= ended
         self.episodes += n
         assert terms is not None
