@@ -33,6 +33,7 @@ from brake_env.model.body import (
     segment_table,
 )
 from brake_env.model.cabin import (
+    SEAT_BACK,
     SEAT_PAN,
     SURF_NX,
     SURF_NY,
@@ -331,7 +332,7 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
                 if group == GROUP_RIGHT_REARFOOT:
                     diag[D_REAR_X] += fx
                     diag[D_REAR_Y] += fy
-            if k == SEAT_PAN or s == SEG_HAT:
+            if k == SEAT_PAN or k == SEAT_BACK:
                 diag[D_SEAT_X] += fx
                 diag[D_SEAT_Y] += fy
             if want_jac:
