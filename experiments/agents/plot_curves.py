@@ -4,7 +4,8 @@ drawn in; and the results table (mean and SD over seeds of the final evaluation)
 
     python experiments/agents/plot_curves.py experiments/agents/runs
 
-expects ``RUNS/<algo>-<env>-seed<S>/eval.csv`` (as written by ``brake-env train``) and,
+expects ``RUNS/<algo>-<env>-seed<S>/eval.csv`` and ``run.json`` (as written by ``brake-env
+train``; unfinished runs are skipped) and,
 optionally, ``RUNS/levels.json`` (``{"<env>": {"cmaes": R, "random": R}}``, e.g. the mean
 returns of ``brake-env evaluate --baseline cmaes|random``).  Writes ``RUNS/curves.png``,
 ``RUNS/curves.csv`` (the curves on a common step grid) and ``RUNS/results.md``.
@@ -25,12 +26,21 @@ RUN_NAME = re.compile(r"(?P<algo>ppo|sac)-(?P<env>Brake\w+-v\d)-seed(?P<seed>\d+
 GRID_POINTS = 50
 
 
+def _finished(run: Path) -> bool:
+    """Whether the run's run.json says it reached its step count (a run still training, or
+    killed, is left out of the curves and the table)."""
+    try:
+        return bool(json.loads((run / "run.json").read_text()).get("finished"))
+    except (OSError, ValueError):
+        return False
+
+
 def load_curves(runs: Path) -> pd.DataFrame:
-    """All eval.csv rows, with algo, env and seed columns."""
+    """All eval.csv rows of the finished runs, with algo, env and seed columns."""
     frames = []
     for path in sorted(runs.glob("*/eval.csv")):
         match = RUN_NAME.fullmatch(path.parent.name)
-        if match is None:
+        if match is None or not _finished(path.parent):
             continue
         frame = pd.read_csv(path)
         frame["algo"], frame["env"] = match["algo"], match["env"]
