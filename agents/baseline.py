@@ -48,7 +48,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -59,7 +59,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from agents.run_dirs import stored_run
+from agents.run_dirs import exclusive_lock, stored_run
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.protocol import REJECTION_REASONS, STIMULATION_COLUMNS, result_columns
@@ -87,7 +87,6 @@ RUNS = "runs.json"
 TRIALS = "trials.parquet"
 STUDY = "study.json"
 CHUNK_DIR = "chunks"
-LOCK = ".lock"
 _CHUNK_META_KEY = b"brake_env.study_chunk"
 
 # Fixed writer settings: together with a fixed library version they make the bytes of a table a
@@ -248,22 +247,6 @@ def _pulse_record(pulse: CrashPulse) -> dict[str, Any]:
         "peak_deceleration_g": pulse.peak_deceleration_g,
         "source": dict(pulse.source),
     }
-
-
-@contextlib.contextmanager
-def _lock(out_dir: Path) -> Iterator[None]:
-    """Exclusive lock on the study directory, so two runs cannot write the same chunks."""
-    import fcntl
-
-    fh = open(out_dir / LOCK, "a+")  # noqa: SIM115 - held for the duration of the run
-    try:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise StudyError(f"another 'brake-env study' run is using {out_dir}") from None
-        yield
-    finally:
-        fh.close()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -477,7 +460,7 @@ def run_study(out_dir: str | os.PathLike[str], n: int = 10_000, seed: int = 0,
     fingerprint = _fingerprint(identity)
     n_chunks = math.ceil(n / chunk_size)
 
-    with _lock(out):
+    with exclusive_lock(out, "brake-env study", StudyError):
         manifest = _check_manifest(out, identity)
         if manifest is None:
             manifest = {

@@ -3,10 +3,32 @@ recognising a directory's run and refusing other arguments with a message that n
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+LOCK = ".lock"
+"""Lock file inside a run directory."""
+
+
+@contextlib.contextmanager
+def exclusive_lock(out: Path, command: str, error: type[Exception]) -> Iterator[None]:
+    """Hold an exclusive lock on the run directory ``out`` for the block, so two runs of
+    ``command`` (e.g. "brake-env study") cannot write the same files; ``error`` if another run
+    holds it."""
+    import fcntl
+
+    fh = open(out / LOCK, "a+")  # noqa: SIM115 - held for the duration of the run
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise error(f"another '{command}' run is using {out}") from None
+        yield
+    finally:
+        fh.close()
 
 
 def stored_run(out: Path, record_name: str, identity: Mapping[str, Any],

@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 
 import brake_env  # noqa: F401  (registers the environments)
-from agents.run_dirs import stored_run
+from agents.run_dirs import exclusive_lock, stored_run
 from brake_env.registration import ENV_IDS
 
 __all__ = [
@@ -118,7 +118,6 @@ BEST_MODEL = "best_model.zip"
 MODELS = ("final", "best")
 """Which model of a run to load: the final one or the EvalCallback's best."""
 EVAL_CSV = "eval.csv"
-LOCK = ".lock"
 _PREFIX = "model"
 _ZOO_ONLY_KEYS = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback")
 """RL Zoo keys that ``brake-env train`` does not implement (refused with a message)."""
@@ -361,22 +360,6 @@ def _check_run_dir(out: Path, identity: dict[str, Any]) -> dict[str, Any] | None
                       "a training run", TrainError)
 
 
-@contextlib.contextmanager
-def _lock(out: Path) -> Any:
-    """Exclusive lock on the run directory, so two runs cannot write the same checkpoints."""
-    import fcntl
-
-    fh = open(out / LOCK, "a+")  # noqa: SIM115 - held for the duration of the run
-    try:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise TrainError(f"another 'brake-env train' run is using {out}") from None
-        yield
-    finally:
-        fh.close()
-
-
 def _checkpoint_file(directory: Path, steps: int, kind: str, ext: str) -> Path:
     return directory / f"{_PREFIX}_{kind}{steps}_steps.{ext}"
 
@@ -586,7 +569,7 @@ def train(out_dir: str | os.PathLike[str], algo: str, env_id: str, steps: int | 
     if out.exists() and not out.is_dir():
         raise TrainError(f"{out} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    with _lock(out):
+    with exclusive_lock(out, "brake-env train", TrainError):
         record = _check_run_dir(out, identity)
         if record is None:
             record = {"arguments": identity, "created_utc": _now(), "runs": [],
