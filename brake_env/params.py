@@ -237,6 +237,15 @@ class ContactParams:
     multiple of the published cushion stiffness; its damping follows the publication's
     critical-damping rule (times the square root of the ratio).  0 = the publication's linear
     seat, through which a thigh sinks 70-140 mm in a crash."""
+    seat_front_face_depth: float = 0.03
+    """[default added, SPEC section 10] The seat cushion is a block with a front face, not a
+    half-plane: a point inside it deeper than this (m) below the seat pan, and nearer to the
+    pan's front edge line than to its top, meets the front face (pushed forward along the pan)
+    instead of the top.  No point reaches that depth from above (a bottomed cushion stops the
+    thighs within a few mm of ``seat_cushion_travel``), so only a body part that slid forward
+    past the front edge and comes back below it meets the front face; as a half-plane the top
+    caught such a point 0.15 m deep and the bottomed cushion threw the body out of the seat
+    with meganewtons.  0 = the publication's line segment (no front face)."""
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
     """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
     contact that keeps the torso from passing through the thighs (restraints.md section 6)."""
@@ -379,6 +388,9 @@ class CabinParams:
     """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
     shared end point, so a point just beneath the concave corner still meets a surface."""
     seat_back_extension: float = 0.25
+    """The seat back acts this far (m) below the bight along its own line: the seat is a solid
+    block there, so a back point that reclines past the bight meets it instead of passing
+    under the seat pan (only the back's contact points act against the seat back)."""
     knee_bolster: tuple[tuple[float, float], tuple[float, float]] = _KNEE_BOLSTER
     """[optional] Knee bolster (lower instrument panel), lower to upper end (m; normal toward
     the occupant): 0.20 m ahead of the relaxed driver's knees along the thigh (drivers' knees
@@ -388,9 +400,6 @@ class CabinParams:
     25 deg above horizontal, 0.27 m ahead of the relaxed driver's chest point (NHTSA's advice
     of at least 25 cm, restraints.md section 6), from 0.10 m below to 0.30 m above the chest's
     foot point (the bag; its lower edge stays clear of the thighs)."""
-    """The seat back acts this far (m) below the bight along its own line: the seat is a solid
-    block there, so a back point that reclines past the bight meets it instead of passing
-    under the seat pan (only the back's contact points act against the seat back)."""
 
     @property
     def floorpan(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -559,7 +568,7 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "shoulder_stiffness": 0.0, "shoulder_point": (0.11, 0.30)},
         "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
                      "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0,
-                     "upper_back_height": 0.0},
+                     "seat_front_face_depth": 0.0, "upper_back_height": 0.0},
     },
     "realistic1992": {
         "belts": {"lap_stiffness": 100e3, "shoulder_stiffness": 50e3},
@@ -572,7 +581,7 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
   contact, a shoulder-blade back element and seat cushions that bottom out beyond their 2 cm
   travel (SPEC section 10).
 - ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
-  linear seat cushions without bottoming, two back elements (SPEC section 4).
+  linear seat cushions without bottoming or front face, two back elements (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
   50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
   damping, contact and cushions.
@@ -707,7 +716,7 @@ def _validate(p: ModelParams) -> None:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
     for attr in ("upper_back_height", "upper_back_clearance", "seat_cushion_travel",
-                 "seat_bottoming_ratio", "trunk_thigh_offset",
+                 "seat_bottoming_ratio", "seat_front_face_depth", "trunk_thigh_offset",
                  "trunk_thigh_stiffness", "trunk_thigh_damping",
                  "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))

@@ -26,7 +26,10 @@ from brake_env.model.body import N_COORDS, segment_points
 from brake_env.model.cabin import (
     SURF_AX,
     SURF_AY,
+    SURF_FRONT_FACE_DEPTH,
     SURF_LENGTH,
+    SURF_NX,
+    SURF_NY,
     SURF_TX,
     SURF_TY,
     surface_enabled,
@@ -76,6 +79,11 @@ def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE
         bx, by = ax0 + row[SURF_TX] * row[SURF_LENGTH], ay0 + row[SURF_TY] * row[SURF_LENGTH]
         artists += ax.plot([ax0, bx], [ay0, by], color=color, lw=6, solid_capstyle="round",
                            zorder=1, label="cabin" if (label and k == 0) else None)
+        if row[SURF_FRONT_FACE_DEPTH] > 0.0 and row[SURF_NY] > 0.0:
+            # the cushion's front face, down its own line to the floor
+            drop = by / row[SURF_NY]
+            artists += ax.plot([bx, bx - row[SURF_NX] * drop], [by, 0.0], color=color, lw=3,
+                               zorder=1)
     belts = params.belts
     xs = [belts.lap_anchor[0], belts.shoulder_anchor[0]]
     ys = [belts.lap_anchor[1], belts.shoulder_anchor[1]]

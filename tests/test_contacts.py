@@ -16,6 +16,7 @@ from brake_env.model.cabin import (
     SEAT_BACK,
     SEAT_PAN,
     SURF_COLUMNS,
+    SURF_FRONT_FACE_DEPTH,
     TOEPAN,
     surface_table,
 )
@@ -253,10 +254,12 @@ def test_surface_table_hand_values():
     # section 5's floorpan and 45 deg toepan, which the calibration leaves in place)
     assert (cab.floorpan_length, cab.toepan_angle_deg, cab.toepan_length) == pytest.approx(
         (0.60, 45.0, 0.3 * R2), rel=1e-15)
-    assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05],
+    assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05, 0.0],
                                         abs=1e-15)
     assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
-                                       0.05, 0.0], rel=1e-14, abs=1e-15)
+                                       0.05, 0.0, 0.0], rel=1e-14, abs=1e-15)
+    # only the seat pan is the top of a block with a front face, 3 cm down
+    assert list(s[:, SURF_FRONT_FACE_DEPTH]) == [0.0, 0.0, 0.03, 0.0, 0.0, 0.0]
     # the seat bight joins seat pan (start) and seat back (end); the seat back also acts
     # seat_back_extension (0.25 m) below the bight, along its own line
     assert cab.junction_margin == 0.05 and cab.seat_back_extension == 0.25
@@ -451,3 +454,45 @@ def test_element_layout():
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)
     assert np.all(hat[:, EL_SURFACES] == (1 << SEAT_BACK) | (1 << SEAT_PAN))
     assert np.all(hat[:, EL_LAW] == LAW_LINEAR)
+
+
+def block_floor(front_face_depth):
+    """floor_surface() as the top of a block whose end face (x = 1) starts that deep."""
+    s = floor_surface()
+    s[0, SURF_FRONT_FACE_DEPTH] = front_face_depth
+    return s
+
+
+def test_seat_front_face_by_hand():
+    elements = element_row(LAW_LINEAR, (1000.0, 50.0))
+    half_plane, block = floor_surface(), block_floor(0.03)
+    # within the front-face depth the top acts as before, even 5 mm from the edge
+    for py in (-0.02, -0.03):
+        assert surface_contact(0.995, py, 0.1, -0.2, elements, 0, block, 0, 1.0, V0,
+                               V_SMOOTH) == surface_contact(0.995, py, 0.1, -0.2, elements, 0,
+                                                            half_plane, 0, 1.0, V0, V_SMOOTH)
+    # 0.15 m down and 5 mm behind the end face, moving back at 0.2 m/s and up at 0.1 m/s: the
+    # face pushes forward with k 0.005 + c 0.2 = 15 N, its friction opposes the upward slip
+    fx, fy, fn, c_n, c_t, depth = surface_contact(0.995, -0.15, -0.2, 0.1, elements, 0, block,
+                                                  0, 1.0, V0, V_SMOOTH)
+    assert (fn, depth) == pytest.approx((15.0, 0.005), rel=1e-12)
+    assert fx == pytest.approx(15.0, rel=1e-12)
+    assert fy == pytest.approx(-15.0 * 0.1 / math.sqrt(0.1**2 + V0**2), rel=1e-12)
+    # the half-plane would have pushed it up from 0.15 m deep: k 0.15 - c 0.1
+    assert surface_contact(0.995, -0.15, -0.2, 0.1, elements, 0, half_plane, 0, 1.0, V0,
+                           V_SMOOTH)[2] == pytest.approx(145.0, rel=1e-12)
+    # deep but nearer the top than the end face: the top (the nearer face) acts
+    assert surface_contact(0.5, -0.15, 0.0, 0.0, elements, 0, block, 0, 1.0, V0,
+                           V_SMOOTH)[:3] == pytest.approx((0.0, 150.0, 150.0), rel=1e-12)
+    # in front of the end face: nothing
+    assert surface_contact(1.001, -0.15, -0.2, 0.1, elements, 0, block, 0, 1.0, V0,
+                           V_SMOOTH) == (0.0,) * 6
+    # the damping coefficients come back in the top's frame: c_t along x, c_n along y
+    h = 1e-7
+    point = (0.995, -0.15)
+    fx_p = surface_contact(*point, -0.2 + h, 0.1, elements, 0, block, 0, 1.0, V0, V_SMOOTH)[0]
+    fx_m = surface_contact(*point, -0.2 - h, 0.1, elements, 0, block, 0, 1.0, V0, V_SMOOTH)[0]
+    fy_p = surface_contact(*point, -0.2, 0.1 + h, elements, 0, block, 0, 1.0, V0, V_SMOOTH)[1]
+    fy_m = surface_contact(*point, -0.2, 0.1 - h, elements, 0, block, 0, 1.0, V0, V_SMOOTH)[1]
+    assert -(fx_p - fx_m) / (2 * h) == pytest.approx(c_t, rel=1e-5) and c_t == 50.0
+    assert -(fy_p - fy_m) / (2 * h) == pytest.approx(c_n, rel=1e-5)

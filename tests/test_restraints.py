@@ -250,3 +250,24 @@ def test_a_reclined_trunk_lies_on_the_seat_back_not_through_it():
 
     assert shoulder_gap(ModelParams()) > 0.10
     assert shoulder_gap(ModelParams().replace(contacts={"upper_back_height": 0.0})) < 0.02
+
+
+def test_a_body_that_slid_past_the_seat_front_is_not_thrown_out_of_it():
+    """Strong hip extensors lift the pelvis off the seat; in the crash the lower back slides
+    forward past the seat pan's front edge, drops below it and comes back with the belt.  As a
+    half-plane the pan caught the L5 point 0.15 m deep and its bottomed cushion threw the body
+    up with meganewtons (lap belt 42 kN, F_AJ 40 kN); the cushion's front face meets it
+    instead."""
+    stimulation = [0.776, 0.997, 0.068, 0.064, 0.930, 0.329]
+
+    def crash(params):
+        r = simulate_trial(stimulation, params=params, record=True)
+        after = slice(r.record.impact_index, None)
+        return r.peaks, np.abs(r.record["seat_force_y"][after]).max()
+
+    half_plane, seat_force = crash(ModelParams().replace(contacts={"seat_front_face_depth": 0}))
+    assert half_plane["seat_penetration"] > 0.12 and seat_force > 1e6
+    block, seat_force = crash(ModelParams())
+    assert block["seat_penetration"] < 0.025 and seat_force < 0.1e6
+    assert block["lap_belt_force"] < 0.5 * half_plane["lap_belt_force"]
+    assert block["F_AJ"] < 3000.0 < 10 * 3000.0 < half_plane["F_AJ"]

@@ -39,12 +39,15 @@ SURF_NX = 5
 SURF_NY = 6
 SURF_START_MARGIN = 7
 SURF_END_MARGIN = 8
-SURF_COLUMNS = 9
+SURF_FRONT_FACE_DEPTH = 9
+SURF_COLUMNS = 10
 
 
 def surface_table(params: ModelParams) -> np.ndarray:
-    """(6, SURF_COLUMNS): start point, unit tangent, length, outward unit normal and the margins
-    (m) by which the surface acts past its start and end, in :data:`SURFACE_NAMES` order.
+    """(6, SURF_COLUMNS): start point, unit tangent, length, outward unit normal, the margins
+    (m) by which the surface acts past its start and end, and the depth (m) below which the
+    surface's end is a face of a solid block (the seat pan's front face,
+    ``contacts.seat_front_face_depth``; 0 = none), in :data:`SURFACE_NAMES` order.
 
     An end shared with another surface gets ``cabin.junction_margin``: without it a point just
     beneath a concave corner is past the end of one surface and before the start of the other."""
@@ -65,7 +68,8 @@ def surface_table(params: ModelParams) -> np.ndarray:
         end_margin = margin if shared((bx, by)) else 0.0
         if k == SEAT_BACK:
             end_margin = max(end_margin, params.cabin.seat_back_extension)
+        front_face = params.contacts.seat_front_face_depth if k == SEAT_PAN else 0.0
         table[k] = (ax, ay, tx, ty, length, -ty, tx, margin if shared((ax, ay)) else 0.0,
-                    end_margin)
+                    end_margin, front_face)
     return table
 

@@ -24,6 +24,7 @@ from brake_env.model.cabin import (
     SURF_AX,
     SURF_AY,
     SURF_END_MARGIN,
+    SURF_FRONT_FACE_DEPTH,
     SURF_LENGTH,
     SURF_NX,
     SURF_NY,
@@ -208,7 +209,13 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     normal force, the damping coefficients (c_n, c_t) >= 0 of the linearised law
     dF/dv = -(c_n n n^T + c_t t t^T) and the penetration (m).  Zero when the point is outside
     the segment or not penetrating.  (Indices rather than row views: views cost reference
-    counting in the hot loop.)"""
+    counting in the hot loop.)
+
+    A surface with a front face (``SURF_FRONT_FACE_DEPTH`` > 0) is the top of a block: a point
+    deeper than that below the top and nearer to the end line meets the end face instead, with
+    the end face's normal (the surface tangent) and tangent (minus the normal); its damping
+    coefficients come back swapped, (c_t, c_n), so that c_n n n^T + c_t t t^T in the top's
+    (n, t) is still the linearised law."""
     dx = px - surfaces[k, SURF_AX]
     dy = py - surfaces[k, SURF_AY]
     tx = surfaces[k, SURF_TX]
@@ -222,17 +229,35 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     if (along < -surfaces[k, SURF_START_MARGIN]
             or along > surfaces[k, SURF_LENGTH] + surfaces[k, SURF_END_MARGIN]):
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    p_dot = -(vx * nx + vy * ny)
+    front_face = surfaces[k, SURF_FRONT_FACE_DEPTH]
+    if front_face > 0.0 and p > front_face:
+        behind_face = surfaces[k, SURF_LENGTH] - along
+        if behind_face < p:
+            if behind_face <= 0.0:
+                return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            fx, fy, fn, c_n, c_t = _face_force(behind_face, -(vx * tx + vy * ty),
+                                               -(vx * nx + vy * ny), tx, ty, -nx, -ny,
+                                               elements, e, friction, v0, v_smooth)
+            return fx, fy, fn, c_t, c_n, behind_face
+    fx, fy, fn, c_n, c_t = _face_force(p, -(vx * nx + vy * ny), vx * tx + vy * ty, nx, ny,
+                                       tx, ty, elements, e, friction, v0, v_smooth)
+    return fx, fy, fn, c_n, c_t, p
+
+
+@inline_kernel
+def _face_force(p, p_dot, vt, nx, ny, tx, ty, elements, e, friction, v0, v_smooth):
+    """(fx, fy, fn, c_n, c_t) of element e's law at penetration p (m) and rate p_dot (m/s)
+    against a face with outward normal n and tangent t, with friction against the slip
+    velocity vt (m/s) along t."""
     fn, c_n = normal_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],
                            elements[e, EL_P2], elements[e, EL_P3], elements[e, EL_P4],
                            elements[e, EL_P5], v_smooth)
     if fn == 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, p
-    vt = vx * tx + vy * ty
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     root = np.sqrt(vt * vt + v0 * v0)
     ft = -friction * fn * vt / root
     c_t = friction * fn * v0 * v0 / (root * root * root)
-    return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t, p
+    return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t
 
 
 @kernel
