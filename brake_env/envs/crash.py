@@ -77,11 +77,6 @@ def observation_table(params: ModelParams) -> list[tuple[str, str, float, float,
     return rows
 
 
-def _scalar(value: Any) -> Any:
-    """A numpy scalar as the Python number a single environment's info holds."""
-    return value.item() if isinstance(value, np.generic) else value
-
-
 class CrashCore:
     """N independent BrakeCrash-v0 episodes as rows of the compiled kernel's
     :class:`~brake_env.envs.closed_loop.EpisodeRows`.
@@ -242,13 +237,37 @@ class CrashCore:
         return info
 
     def info_row(self, i: int, stepped: bool) -> dict[str, Any]:
-        """The info dict of row i (reward terms only after a step)."""
+        """The info dict of row i (reward terms only after a step): the entries of
+        :meth:`info_arrays` for that row as Python scalars, built from the row's scalars
+        (a single environment's step is short enough that twenty one-row array operations
+        cost a fifth of it; a test holds the two equal)."""
+        r = self.rows
         info: dict[str, Any] = {}
         if stepped:
-            for k, name in enumerate(CRASH_TERMS):
-                info[f"reward_{name}"] = float(self.terms[i, k])
-        for key, values in self.info_arrays(slice(i, i + 1)).items():
-            info[key] = values[0].copy() if values.ndim > 1 else _scalar(values[0])
+            for name, value in zip(CRASH_TERMS, self.terms[i].tolist(), strict=True):
+                info[f"reward_{name}"] = value
+        t0 = self.timing.t0
+        t = t0 + r.step[i] * self.dt
+        if r.done[i]:
+            t = min(t, r.t_end[i])
+        t = float(t - t0)
+        impacted = bool(r.impacted[i])
+        d = r.diagnostics[i]
+        info.update({
+            "time": t,
+            "time_to_impact": float(self.time_to_impact[i] - t),
+            "impacted": impacted,
+            "pedal_force": float(d[D_BF]),
+            "heel_distance": float(d[D_HD]),
+            "hat_com_height": float(d[D_HAT_HEIGHT]),
+            "vehicle_acceleration": float(d[D_ACCEL]),
+            "target_pedal_force": float(r.target[i]),
+            "stimulation": r.stimulation[i].copy(),
+        })
+        peaks = r.peaks[i].tolist() if impacted else [0.0] * N_PEAKS
+        for name, value in zip(PEAK_NAMES, peaks, strict=True):
+            info[f"peak_{name}"] = value
+        info["unstable"] = bool(r.status[i] != 0)
         pre = self.pre_impact[i]
         if pre is not None:
             for name, value in pre.items():
