@@ -1,11 +1,9 @@
 """Sensitivity of the crash outputs to the parameters that the publication does not give.
 
-The calibration (``run_calibration.py``) fits the unpublished parameters to braking facts only
-and never looks at a crash.  This script reports what those choices, and the restraint
-estimates of reference/restraints.md, do to the crash: each variant changes one parameter from
-the defaults, runs the same random stimulation sets (common random numbers) through braking and
-the crash, and reports the braking ankle angle, the peak forces, when they peak and the torso
-kinematics over the accepted trials.  It reports; it tunes nothing.
+The command-line front of :mod:`agents.crash_sensitivity`: every variant of its ``VARIANTS``
+(one unpublished parameter or restraint estimate changed from the defaults), the same random
+stimulation sets, braking and crash; a table of the crash statistics over the accepted trials.
+It reports; it tunes nothing.
 
     python experiments/calibration/crash_sensitivity.py [--n 400] [--seed 0] [--out DIR]
 
@@ -18,55 +16,10 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import pandas as pd
 
 import brake_env
+from agents.crash_sensitivity import crash_sensitivity
 from brake_env.params import ModelParams
-from brake_env.simulator.trial import simulate_trials
-
-DEFAULTS = ModelParams()
-ANKLE = DEFAULTS.muscles.ankle_reference_deg
-VARIANTS: list[tuple[str, dict[str, dict[str, Any]]]] = [
-    ("defaults", {}),
-    (f"ankle reference {ANKLE - 10:g} deg", {"muscles": {"ankle_reference_deg": ANKLE - 10}}),
-    (f"ankle reference {ANKLE + 10:g} deg", {"muscles": {"ankle_reference_deg": ANKLE + 10}}),
-    ("friction v0 0.10 m/s", {"contacts": {"friction_velocity": 0.10}}),
-    ("friction v0 0.30 m/s", {"contacts": {"friction_velocity": 0.30}}),
-    ("seat bight 3 cm forward", {"cabin": {"seat_bight": (DEFAULTS.cabin.seat_bight[0] + 0.03,
-                                                          DEFAULTS.cabin.seat_bight[1])}}),
-    ("belt damping ratio 0.1", {"belts": {"damping_ratio": 0.1}}),
-    ("belt damping ratio 0.4", {"belts": {"damping_ratio": 0.4}}),
-    ("belt damping ratio 0.6", {"belts": {"damping_ratio": 0.6}}),
-    ("belt unloading ratio 2", {"belts": {"unloading_ratio": 2.0}}),
-    ("belt unloading ratio 6", {"belts": {"unloading_ratio": 6.0}}),
-    ("belts return no energy (unloading 1000)", {"belts": {"unloading_ratio": 1000.0}}),
-    ("realistic1992 belts", {"preset": "realistic1992"}),
-]
-
-
-def params_of(overrides: dict[str, Any]) -> ModelParams:
-    if "preset" in overrides:
-        return DEFAULTS.with_restraints(overrides["preset"])
-    return DEFAULTS.replace(**overrides)
-
-
-def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
-    a = df[df.accepted & df.crashed]
-    row = {"accepted_fraction": float(df.accepted.mean()),
-           "ankle_angle_mean": float(a.ankle_angle.mean()),
-           "knee_angle_mean": float(a.knee_angle.mean())}
-    for peak in ("F_RF", "F_CF", "F_AJ"):
-        row[f"{peak}_mean"] = float(a[peak].mean())
-        row[f"{peak}_p95"] = float(np.percentile(a[peak], 95))
-    for peak in ("F_CF", "F_AJ"):
-        row[f"{peak}_in_pulse"] = float((a[f"t_{peak}"] <= pulse_duration).mean())
-    row["torso_pitch_median"] = float(a.torso_pitch.median())
-    row["hip_excursion_median"] = float(a.hip_excursion.median())
-    row["shoulder_belt_median"] = float(a.shoulder_belt_force.median())
-    return row
 
 
 def main() -> None:
@@ -76,14 +29,9 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("experiments/calibration/crash_sensitivity"))
     args = ap.parse_args()
     t0 = time.perf_counter()
-    stimulations = np.random.default_rng(args.seed).uniform(0.0, 1.0, (args.n, 6))
     pulse_duration = brake_env.half_sine_pulse().duration
-    rows = []
-    for label, overrides in VARIANTS:
-        df = simulate_trials(stimulations, params=params_of(overrides), crash="accepted")
-        rows.append({"variant": label, **summarise(df, pulse_duration)})
-        print(f"{label}: done", flush=True)
-    table = pd.DataFrame(rows)
+    table = crash_sensitivity(args.n, args.seed, pulse_duration=pulse_duration)
+    rows = table.to_dict("records")
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "crash_sensitivity.csv", index=False)
     header = ("| variant | accepted | ankle (deg) | knee (deg) | F_RF mean (p95) N | "
@@ -92,8 +40,8 @@ def main() -> None:
     lines = ["# Sensitivity of the crash outputs to unpublished parameters", "",
              f"{args.n} random stimulation sets (seed {args.seed}), the same for every variant; "
              f"each variant changes one parameter from the defaults (params hash "
-             f"{DEFAULTS.hash}); statistics over the accepted, crashed trials; the pulse lasts "
-             f"{1000 * pulse_duration:.0f} ms. Generated by "
+             f"{ModelParams().hash}); statistics over the accepted, crashed trials; the pulse "
+             f"lasts {1000 * pulse_duration:.0f} ms. Generated by "
              f"`experiments/calibration/crash_sensitivity.py` in "
              f"{time.perf_counter() - t0:.0f} s.", "", header,
              "|" + " --- |" + " ---: |" * 11]

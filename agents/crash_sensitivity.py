@@ -1,0 +1,83 @@
+"""Sensitivity of the crash outputs to the parameters that the publication does not give.
+
+The calibration (:mod:`agents.calibration`) fits the unpublished parameters to braking facts
+only and never looks at a crash.  :func:`crash_sensitivity` reports what those choices, and the
+restraint estimates of reference/restraints.md, do to the crash: each variant of
+:data:`VARIANTS` changes one parameter from the defaults, runs the same random stimulation sets
+(common random numbers) through braking and the crash, and :func:`summarise` gives the braking
+ankle and knee angles, the peak forces, when they peak and the torso kinematics over the
+accepted trials.  It reports; it tunes nothing.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from brake_env.params import ModelParams
+from brake_env.simulator.trial import simulate_trials
+
+DEFAULTS = ModelParams()
+ANKLE = DEFAULTS.muscles.ankle_reference_deg
+VARIANTS: list[tuple[str, dict[str, dict[str, Any]]]] = [
+    ("defaults", {}),
+    (f"ankle reference {ANKLE - 10:g} deg", {"muscles": {"ankle_reference_deg": ANKLE - 10}}),
+    (f"ankle reference {ANKLE + 10:g} deg", {"muscles": {"ankle_reference_deg": ANKLE + 10}}),
+    ("friction v0 0.10 m/s", {"contacts": {"friction_velocity": 0.10}}),
+    ("friction v0 0.30 m/s", {"contacts": {"friction_velocity": 0.30}}),
+    ("seat bight 3 cm forward", {"cabin": {"seat_bight": (DEFAULTS.cabin.seat_bight[0] + 0.03,
+                                                          DEFAULTS.cabin.seat_bight[1])}}),
+    ("belt damping ratio 0.1", {"belts": {"damping_ratio": 0.1}}),
+    ("belt damping ratio 0.4", {"belts": {"damping_ratio": 0.4}}),
+    ("belt damping ratio 0.6", {"belts": {"damping_ratio": 0.6}}),
+    ("belt unloading ratio 2", {"belts": {"unloading_ratio": 2.0}}),
+    ("belt unloading ratio 6", {"belts": {"unloading_ratio": 6.0}}),
+    ("belts return no energy (unloading 1000)", {"belts": {"unloading_ratio": 1000.0}}),
+    ("realistic1992 belts", {"preset": "realistic1992"}),
+]
+"""(label, overrides) of each variant: ``ModelParams.replace`` groups, or ``{"preset": name}``
+for a restraint preset.  The ankle reference, friction v0 and the seat position are calibrated
+(braking only); the belt damping and unloading ratios are restraints.md's estimates."""
+
+
+def variant_params(overrides: dict[str, Any]) -> ModelParams:
+    """The defaults with one variant's overrides (or its restraint ``preset``)."""
+    if "preset" in overrides:
+        return DEFAULTS.with_restraints(overrides["preset"])
+    return DEFAULTS.replace(**overrides)
+
+
+def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
+    """Statistics of the accepted, crashed trials of a :func:`simulate_trials` frame (N, deg,
+    m, fractions); ``pulse_duration`` (s) separates peaks within and after the pulse."""
+    a = df[df.accepted & df.crashed]
+    row = {"accepted_fraction": float(df.accepted.mean()),
+           "ankle_angle_mean": float(a.ankle_angle.mean()),
+           "knee_angle_mean": float(a.knee_angle.mean())}
+    for peak in ("F_RF", "F_CF", "F_AJ"):
+        row[f"{peak}_mean"] = float(a[peak].mean())
+        row[f"{peak}_p95"] = float(np.percentile(a[peak], 95))
+    for peak in ("F_CF", "F_AJ"):
+        row[f"{peak}_in_pulse"] = float((a[f"t_{peak}"] <= pulse_duration).mean())
+    row["torso_pitch_median"] = float(a.torso_pitch.median())
+    row["hip_excursion_median"] = float(a.hip_excursion.median())
+    row["shoulder_belt_median"] = float(a.shoulder_belt_force.median())
+    return row
+
+
+def crash_sensitivity(n: int = 400, seed: int = 0,
+                      variants: list[tuple[str, dict[str, Any]]] | None = None,
+                      pulse_duration: float = 0.1) -> pd.DataFrame:
+    """One row per variant (default :data:`VARIANTS`): its :func:`summarise` statistics over
+    ``n`` uniform random stimulation sets drawn from ``seed``, the same for every variant."""
+    stimulations = np.random.default_rng(seed).uniform(0.0, 1.0, (n, 6))
+    rows = []
+    for label, overrides in variants if variants is not None else VARIANTS:
+        df = simulate_trials(stimulations, params=variant_params(overrides), crash="accepted")
+        rows.append({"variant": label, **summarise(df, pulse_duration)})
+    return pd.DataFrame(rows)
+
+
+__all__ = ["VARIANTS", "crash_sensitivity", "summarise", "variant_params"]
