@@ -237,15 +237,19 @@ class ContactParams:
     multiple of the published cushion stiffness; its damping follows the publication's
     critical-damping rule (times the square root of the ratio).  0 = the publication's linear
     seat, through which a thigh sinks 70-140 mm in a crash."""
-    seat_front_face_depth: float = 0.03
+    seat_front_face_depth: float = 0.04
     """[default added, SPEC section 10] The seat cushion is a block with a front face, not a
     half-plane: a point inside it deeper than this (m) below the seat pan, and nearer to the
     pan's front edge line than to its top, meets the front face (pushed forward along the pan)
-    instead of the top.  No point reaches that depth from above (a bottomed cushion stops the
-    thighs within a few mm of ``seat_cushion_travel``), so only a body part that slid forward
-    past the front edge and comes back below it meets the front face; as a half-plane the top
-    caught such a point 0.15 m deep and the bottomed cushion threw the body out of the seat
-    with meganewtons.  0 = the publication's line segment (no front face)."""
+    instead of the top.  As a half-plane the top caught a lower back that had slid forward past
+    the front edge 0.15 m deep when it came back, and the bottomed cushion threw the body out
+    of the seat with meganewtons.  The depth lies beyond every contact from above in the
+    10,000-set study (38 mm at most: a bottomed cushion stops the thighs within a few mm of
+    ``seat_cushion_travel``), so those are unchanged.  The price is a jump where the two
+    regions meet at this depth: a point that rises inside the face region through it meets
+    the bottomed top at once (up to about 12 kN on a thigh element, 0.36 MN on a back
+    element), still far below the half-plane's catch at 0.15 m.  0 = the publication's line
+    segment (no front face)."""
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
     """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
     contact that keeps the torso from passing through the thighs (restraints.md section 6)."""

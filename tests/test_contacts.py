@@ -258,8 +258,8 @@ def test_surface_table_hand_values():
                                         abs=1e-15)
     assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
                                        0.05, 0.0, 0.0], rel=1e-14, abs=1e-15)
-    # only the seat pan is the top of a block with a front face, 3 cm down
-    assert list(s[:, SURF_FRONT_FACE_DEPTH]) == [0.0, 0.0, 0.03, 0.0, 0.0, 0.0]
+    # only the seat pan is the top of a block with a front face, 4 cm down
+    assert list(s[:, SURF_FRONT_FACE_DEPTH]) == [0.0, 0.0, 0.04, 0.0, 0.0, 0.0]
     # the seat bight joins seat pan (start) and seat back (end); the seat back also acts
     # seat_back_extension (0.25 m) below the bight, along its own line
     assert cab.junction_margin == 0.05 and cab.seat_back_extension == 0.25

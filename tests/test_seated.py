@@ -261,13 +261,17 @@ def test_independent_kinematics_agree_with_segment_points(seated):
 
 
 def test_independent_cabin_agrees_with_the_surface_table():
-    from brake_env.model.cabin import SURFACE_NAMES, surface_table
+    from brake_env.model.cabin import SURF_FRONT_FACE_DEPTH, SURFACE_NAMES, surface_table
 
     table = surface_table(ModelParams())
     for k, name in enumerate(SURFACE_NAMES):
         a, t, n, length = surface_frame(name)
         assert table[k, :9] == pytest.approx([*a, *t, length, *n, *EXTENTS[name]], rel=1e-12,
                                              abs=1e-15), name
+    # The reference's half-plane rules hold for the seated posture: only the seat pan has a
+    # front face, and it starts 4 cm down, far below anything at rest (a few mm deep).
+    assert list(table[:, SURF_FRONT_FACE_DEPTH]) == [
+        0.04 if name == "seat_pan" else 0.0 for name in SURFACE_NAMES]
 
 
 def test_seated_posture_report(seated):
