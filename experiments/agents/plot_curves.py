@@ -5,10 +5,12 @@ drawn in; and the results table (mean and SD over seeds of the final evaluation)
     python experiments/agents/plot_curves.py experiments/agents/runs
 
 expects ``RUNS/<algo>-<env>-seed<S>/eval.csv`` and ``run.json`` (as written by ``brake-env
-train``; unfinished runs are skipped) and,
-optionally, ``RUNS/levels.json`` (``{"<env>": {"cmaes": R, "random": R}}``, e.g. the mean
-returns of ``brake-env evaluate --baseline cmaes|random``).  Writes ``RUNS/curves.png``,
-``RUNS/curves.csv`` (the curves on a common step grid) and ``RUNS/results.md``.
+train``; unfinished runs are skipped; ``<algo>-<env>-random-seed<S>`` are runs on randomised
+contexts, shown as their own environment) and, optionally, ``RUNS/levels.json``
+(``{"<env>": {"cmaes": R, "random": R}}``, e.g. the mean returns of ``brake-env evaluate
+--baseline cmaes|random``) and each run's held-out evaluation ``eval/evaluation.json``.
+Writes ``RUNS/curves.png``, ``RUNS/curves.csv`` (the curves on a common step grid) and
+``RUNS/results.md``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-RUN_NAME = re.compile(r"(?P<algo>ppo|sac)-(?P<env>Brake\w+-v\d)-seed(?P<seed>\d+)")
+RUN_NAME = re.compile(r"(?P<algo>ppo|sac)-(?P<env>Brake\w+-v\d)(?P<random>-random)?"
+                      r"-seed(?P<seed>\d+)")
+RANDOM_CONTEXT = " (randomised context)"
 GRID_POINTS = 50
 
 
@@ -43,12 +47,23 @@ def load_curves(runs: Path) -> pd.DataFrame:
         if match is None or not _finished(path.parent):
             continue
         frame = pd.read_csv(path)
-        frame["algo"], frame["env"] = match["algo"], match["env"]
+        frame["algo"] = match["algo"]
+        frame["env"] = match["env"] + (RANDOM_CONTEXT if match["random"] else "")
         frame["seed"] = int(match["seed"])
+        frame["run"] = path.parent.name
         frames.append(frame)
     if not frames:
         raise SystemExit(f"no <algo>-<env>-seed<S>/eval.csv under {runs}")
     return pd.concat(frames, ignore_index=True)
+
+
+def _held_out(run: Path) -> float:
+    """Mean return of the run's final model on the held-out episodes of ``brake-env evaluate``
+    (``eval/evaluation.json``), NaN when it has not been evaluated."""
+    try:
+        return float(json.loads((run / "eval" / "evaluation.json").read_text())["mean_return"])
+    except (OSError, ValueError, KeyError):
+        return float("nan")
 
 
 def on_grid(curves: pd.DataFrame, x: str) -> pd.DataFrame:
@@ -97,12 +112,17 @@ def main(runs: Path) -> None:
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8)
     fig.savefig(runs / "curves.png", dpi=110)
-    final = (curves.sort_values("timesteps").groupby(["algo", "env", "seed"]).tail(1))
-    table = final.groupby(["env", "algo"])["mean_return"].agg(["mean", "std", "count"])
-    lines = ["| env | algo | final return, mean | SD over seeds | seeds |",
-             "| --- | --- | --- | --- | --- |"]
+    final = curves.sort_values("timesteps").groupby(["algo", "env", "seed"]).tail(1).copy()
+    final["held_out"] = [_held_out(runs / run) for run in final["run"]]
+    table = final.groupby(["env", "algo"]).agg(
+        mean=("mean_return", "mean"), std=("mean_return", "std"), count=("mean_return", "count"),
+        held_out_mean=("held_out", "mean"), held_out_std=("held_out", "std"))
+    lines = ["| env | algo | last training evaluation, mean | SD over seeds | held-out return "
+             "(50 episodes), mean | SD over seeds | seeds |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for (env, algo), row in table.iterrows():
         lines.append(f"| {env} | {algo} | {row['mean']:.3f} | {row['std']:.3f} | "
+                     f"{row['held_out_mean']:.3f} | {row['held_out_std']:.3f} | "
                      f"{int(row['count'])} |")
     (runs / "results.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print(f"wrote {runs / 'curves.png'}, {runs / 'curves.csv'}, {runs / 'results.md'}")
