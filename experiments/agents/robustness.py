@@ -2,17 +2,19 @@
 
 A driver cannot hold a muscle stimulation to a fraction of a percent, and the braking
 equilibrium has several basins (heel on the floor or sliding, toes sticking or slipping), so an
-optimum that sits on the edge of one basin is worth less than its exact value says.  For the
-fixed default context this script takes the stimulation of each answer (CMA-ES's best
-candidate and every trained run's final deterministic action, from their ``episodes.csv``),
-adds Gaussian noise of standard deviation ``sigma`` (in stimulation units, clipped to [0, 1];
-the same draws for every answer: common random numbers) and reports the mean and the worst
-episode reward over the draws.
+optimum that sits on the edge of one basin is worth less than its exact value says.  This
+script takes the stimulation of each answer in each held-out episode (CMA-ES's best candidate
+and every trained run's final deterministic action, from their ``episodes.csv``), adds Gaussian
+noise of standard deviation ``sigma`` (in stimulation units, clipped to [0, 1]; the same draws
+for every answer: common random numbers), replays the episode's context and reports the mean
+and the worst episode reward over episodes and draws.  On the fixed default context every
+episode is the same, so one is replayed.
 
-    python experiments/agents/robustness.py [RUNS_DIR] [--draws 100] [--sigmas 0 0.005 0.01 0.02]
+    python experiments/agents/robustness.py [RUNS_DIR] [--contexts fixed|random] [--draws 100]
+        [--sigmas 0 0.005 0.01 0.02]
 
-Writes ``RUNS_DIR/robustness.csv`` and ``RUNS_DIR/robustness.md`` (default RUNS_DIR:
-experiments/agents/runs).
+Writes ``RUNS_DIR/robustness.csv`` and ``RUNS_DIR/robustness.md`` (``robustness-random.*`` for
+randomised contexts; default RUNS_DIR: experiments/agents/runs).
 """
 
 from __future__ import annotations
@@ -32,50 +34,60 @@ ENV_ID = "BrakePosture-v0"
 COLUMNS = [f"u_{name}" for name in MUSCLE_NAMES]
 
 
-def answers(runs: Path) -> dict[str, np.ndarray]:
-    """Name -> stimulation (6,) of CMA-ES and of every finished fixed-context run."""
-    found = {"cmaes": runs / f"cmaes-{ENV_ID}" / "episodes.csv"}
-    for run in sorted(runs.glob(f"*-{ENV_ID}-seed*")):
-        found[run.name.replace(f"-{ENV_ID}", "")] = run / "eval" / "episodes.csv"
+def answers(runs: Path, suffix: str) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Name -> (seeds (E,), stimulations (E, 6), targets (E,)) of CMA-ES and of every finished
+    run on the fixed (``suffix`` "") or randomised ("-random") contexts."""
+    found = {"cmaes": runs / f"cmaes-{ENV_ID}{suffix}" / "episodes.csv"}
+    for run in sorted(runs.glob(f"*-{ENV_ID}{suffix}-seed*")):
+        found[run.name.replace(f"-{ENV_ID}{suffix}", "")] = run / "eval" / "episodes.csv"
     out = {}
     for name, path in found.items():
         if path.exists():
-            stimulation = pd.read_csv(path)[COLUMNS].to_numpy()
-            if not np.allclose(stimulation, stimulation[0]):
-                raise ValueError(f"{path}: the episodes' stimulations differ; this script is "
-                                 "for the fixed default context")
-            out[name] = stimulation[0]
+            episodes = pd.read_csv(path)
+            out[name] = (episodes["seed"].to_numpy(), episodes[COLUMNS].to_numpy(),
+                         episodes["target_pedal_force"].to_numpy())
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="?", default="experiments/agents/runs", type=Path)
+    ap.add_argument("--contexts", choices=("fixed", "random"), default="fixed")
     ap.add_argument("--draws", type=int, default=100)
     ap.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.005, 0.01, 0.02])
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    env = gym.make(ENV_ID)
+    random_contexts = args.contexts == "random"
+    suffix = "-random" if random_contexts else ""
+    env = gym.make(ENV_ID, randomize_context=random_contexts)
     noise = np.random.default_rng(args.seed).normal(size=(args.draws, len(COLUMNS)))
     rows = []
-    for name, stimulation in answers(args.runs).items():
+    for name, (seeds, stimulations, targets) in answers(args.runs, suffix).items():
+        episodes = range(len(seeds)) if random_contexts else range(1)
         for sigma in args.sigmas:
             draws = noise[:1] if sigma == 0.0 else noise
             rewards = []
-            for z in draws:
-                env.reset(seed=0)
-                u = np.clip(stimulation + sigma * z, 0.0, 1.0)
-                rewards.append(env.step(2.0 * u - 1.0)[1])
-            rows.append({"answer": name, "sigma": sigma, "draws": len(draws),
-                         "mean_reward": float(np.mean(rewards)),
+            for k in episodes:
+                for z in draws:
+                    _, info = env.reset(seed=int(seeds[k]) if random_contexts else 0)
+                    if random_contexts and info["target_pedal_force"] != targets[k]:
+                        raise RuntimeError(f"{name}: seed {seeds[k]} does not replay its "
+                                           "episode's context")
+                    u = np.clip(stimulations[k] + sigma * z, 0.0, 1.0)
+                    rewards.append(env.step(2.0 * u - 1.0)[1])
+            rows.append({"answer": name, "sigma": sigma, "episodes": len(episodes),
+                         "draws": len(draws), "mean_reward": float(np.mean(rewards)),
                          "worst_reward": float(np.min(rewards)),
                          "sd_reward": float(np.std(rewards))})
     table = pd.DataFrame(rows)
-    table.to_csv(args.runs / "robustness.csv", index=False)
+    stem = "robustness" + suffix
+    table.to_csv(args.runs / f"{stem}.csv", index=False)
     wide = table.pivot(index="answer", columns="sigma", values="mean_reward")
     worst = table.pivot(index="answer", columns="sigma", values="worst_reward")
-    lines = [f"# Robustness of the {ENV_ID} answers (fixed default context)", "",
+    what = "randomised contexts, each held-out episode's own" if random_contexts else \
+        "fixed default context"
+    lines = [f"# Robustness of the {ENV_ID} answers ({what})", "",
              f"Mean (worst) episode reward when Gaussian noise of SD sigma (stimulation units) "
              f"is added to each answer's six stimulations; {args.draws} draws, the same for "
              f"every answer (seed {args.seed}). Generated by "
@@ -87,7 +99,7 @@ def main() -> None:
         cells = [f"{wide.loc[name, s]:.3f}" + ("" if s == 0.0 else f" ({worst.loc[name, s]:.2f})")
                  for s in wide.columns]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    (args.runs / "robustness.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (args.runs / f"{stem}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print("\n".join(lines))
 
 
