@@ -25,10 +25,10 @@ Choices (and why):
   is that of the stimulation the model actually receives.  A muscle the optimum does not use
   sits at the floor (0.005, contributing 2.5e-5 to the sum of squares).
 * **Roughness of BF.**  BF is a deterministic function of ``u`` but not a smooth one: with
-  the integrator's largest step of 2 ms (``params.integrator.max_step``) the pre-impact sample
-  wobbles by 0.2-0.6 N (about 1e-3 relative) from one stimulation to the next, whatever rtol
-  (1e-3 to 1e-5 give the same; a largest step of 0.5 ms brings it down to ~1e-4 N at 2.7 times
-  the cost).  Everything below is sized for that roughness.
+  the integrator's default steps (ROS34PW2, largest step 5 ms before impact,
+  ``params.integrator.max_step``) the pre-impact sample wobbles by 0.1-0.3 N (about 3e-4
+  relative) from one stimulation to the next (brake-env 0.1's ROS2 with 2 ms steps: 0.2-0.5 N;
+  ROS34PW2 with 2 ms steps: 0.01-0.04 N).  Everything below is sized for that roughness.
 * **Gradients.**  Central finite differences of BF with step ``fd_step`` (default 1e-2;
   one-sided at the bounds), the 12 trials of a stencil simulated as one batch: the roughness
   then costs at most ~30 N per unit stimulation in a gradient whose large components are

@@ -457,19 +457,30 @@ class ProtocolParams:
         return self.seated_duration + self.ramp_duration + self.hold_duration
 
 
+INTEGRATION_METHODS = ("ros2", "ros34pw2")
+"""Names of the integration methods (``IntegratorParams.method``)."""
+
+
 @dataclass(frozen=True)
 class IntegratorParams:
-    """Adaptive linearly implicit (ROS2 W-method) integrator settings (SPEC section 9)."""
+    """Adaptive linearly implicit (Rosenbrock W-method) integrator settings (SPEC section 9)."""
 
+    method: str = "ros34pw2"
+    """``"ros34pw2"`` (order 3, four evaluations a step) or ``"ros2"`` (order 2, two: brake-env
+    0.1's integrator, which took max_step 2 ms and max_step_crash 0.2 ms); see
+    :mod:`brake_env.simulator.integrator`.  Chosen by ``benchmarks/bench_accuracy.py``: over
+    300 random trials, ROS34PW2 with the steps below is within 0.8 % of a tight reference on
+    every pre-impact variable and crash peak at the 99th percentile, ROS2 with its steps
+    within 2 %, at half the evaluations."""
     rtol: float = 1e-3
     atol_position: float = 1e-5
     """Absolute tolerance of coordinates (m or rad)."""
     atol_velocity: float = 1e-3
     atol_muscle_length: float = 1e-6
     atol_activation: float = 1e-4
-    max_step: float = 2e-3
+    max_step: float = 5e-3
     """Largest step (s) before impact."""
-    max_step_crash: float = 2e-4
+    max_step_crash: float = 1e-3
     """Largest step (s) during the crash; also bounds the time resolution of the peaks."""
     min_step: float = 1e-9
     """A step below this ends the trial as unstable."""
@@ -633,6 +644,10 @@ _DATACLASS_FIELDS = {
 }
 
 
+_TEXT_FIELDS = {"integrator.method"}
+"""The record's only fields that hold names, not numbers (checked by :func:`_validate`)."""
+
+
 def _check_finite(value: Any, path: str) -> None:
     """Every number anywhere in the record must be finite (bools are switches, not numbers)."""
     if dataclasses.is_dataclass(value):
@@ -641,7 +656,7 @@ def _check_finite(value: Any, path: str) -> None:
     elif isinstance(value, tuple):
         for k, item in enumerate(value):
             _check_finite(item, f"{path}[{k}]")
-    elif isinstance(value, bool):
+    elif isinstance(value, bool) or (isinstance(value, str) and path in _TEXT_FIELDS):
         return
     elif isinstance(value, int | float):
         if not math.isfinite(value):
@@ -771,6 +786,9 @@ def _validate(p: ModelParams) -> None:
     if len(pr.initial_hip) != 2:
         raise ValueError("protocol.initial_hip must be (x, y)")
     it = p.integrator
+    if it.method not in INTEGRATION_METHODS:
+        raise ValueError(f"integrator.method must be one of {list(INTEGRATION_METHODS)}, "
+                         f"got {it.method!r}")
     for attr in ("rtol", "atol_position", "atol_velocity", "atol_muscle_length",
                  "atol_activation", "max_step", "max_step_crash", "min_step",
                  "pulse_sample_dt"):

@@ -451,7 +451,7 @@ def test_crash_unstable_integration_terminates_with_penalty_and_finite_obs():
     obs, _ = env.reset(seed=0)
     protocol = env.core.protocol
     # The integrator gives up: "too many steps".
-    env.core.protocol = protocol._replace(braking=protocol.braking._replace(max_steps=3))
+    env.core.protocol = protocol._replace(braking=protocol.braking._replace(max_steps=1))
     obs, r, term, trunc, info = env.step(to_action(BRAKE))
     assert term and info["unstable"]
     assert r == -42.0 and info["reward_unstable"] == -42.0
@@ -630,7 +630,7 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
             crash_states += len(by_hand)
         if term:
             break
-    assert crash_states > 200                  # 0.15 s of crash, a state every ~0.5 ms
+    assert crash_states > 140                  # 0.15 s of crash, steps of at most 1 ms
     s = info["summary"]
     final = np.array([s[name] for name in PEAK_NAMES])
     print("\n" + ", ".join(f"{name} {f:.4g} (recorded {r:.4g})"

@@ -312,28 +312,48 @@ class CrashCore:
                         float(r.target[i]), r.peaks[i].copy())
 
     def frames_of_last_step(self, i: int) -> list[Snapshot]:
-        """Snapshots of the last step for rendering: the final state before impact, every
-        recorded sub-state once the crash has begun."""
+        """Snapshots of the last step for rendering: the final state before impact; once the
+        crash has begun, the impact state (in the step of the impact) and one frame every
+        ``dt / render_crash_substeps`` to the end of the step.
+
+        The crash frames lie on that grid exactly: the recording holds the integrator's own
+        states (the first at or after each grid time, whose steps reach 1 ms), and a frame
+        between two of them is their linear interpolation, for the picture only."""
         r = self.rows
         n = int(r.record_count[i])
+        if not (r.impacted[i] and n):
+            return [self.snapshot(i)]
         t0 = self.timing.t0
-        t_imp = r.t_impact[i]
         tti = float(self.time_to_impact[i])
+        t_start = t0 + (r.step[i] - 1) * self.dt
+        t_stop = float(r.record_time[i, n - 1])
+        crash_start = max(t_start, float(r.t_impact[i]))
+        times = r.record_time[i, :n]
+        # The crash part's samples, from its first state (in the step of the impact, the impact
+        # state is recorded twice: last of the pre-impact part, first of the crash part).
+        first = int(np.searchsorted(times, crash_start + 1e-12, side="right")) - 1
+        times = times[first:]
+        states = r.record_state[i, first:n, :N_COORDS]
+        diagnostics = r.record_diagnostics[i, first:n]
+        grid_dt = self.timing.record_dt
+        frame_times = list(crash_start + grid_dt * np.arange(
+            0, math.floor((t_stop - crash_start) / grid_dt + 1e-9) + 1))
+        if t_stop - frame_times[-1] > 1e-12:
+            frame_times.append(t_stop)
+        if crash_start <= t_start + 1e-12:
+            frame_times = frame_times[1:]      # the previous step's last frame
         out = []
-        if r.impacted[i] and n:
-            t_start = t0 + (r.step[i] - 1) * self.dt
-            for k in range(n):
-                t = r.record_time[i, k]
-                # The impact state ends the pre-impact part and starts the crash part: once.
-                if out and t <= out[-1].time + t0 + 1e-12:
-                    continue
-                if t > t_start + 1e-12 and (t >= t_imp or k == n - 1):
-                    out.append(Snapshot(t - t0, r.record_state[i, k, :N_COORDS].copy(),
-                                        r.record_diagnostics[i, k].copy(), bool(t >= t_imp),
-                                        t - t0 - tti, float(r.target[i]), r.peaks[i].copy()))
-            if out:
-                return out
-        return [self.snapshot(i)]
+        for t in frame_times:
+            k = min(int(np.searchsorted(times, t - 1e-12)), len(times) - 1)
+            if k == 0 or abs(times[k] - t) <= 1e-12:
+                q, diag = states[k].copy(), diagnostics[k].copy()
+            else:
+                w = (t - times[k - 1]) / (times[k] - times[k - 1])
+                q = states[k - 1] + w * (states[k] - states[k - 1])
+                diag = diagnostics[k - 1] + w * (diagnostics[k] - diagnostics[k - 1])
+            out.append(Snapshot(float(t - t0), q, diag, True, float(t - t0) - tti,
+                                float(r.target[i]), r.peaks[i].copy()))
+        return out
 
     def close(self) -> None:
         self.runner.close()

@@ -1,24 +1,40 @@
 """Adaptive linearly implicit integration of the state derivative (SPEC section 9).
 
-Method: ROS2, the two-stage second-order Rosenbrock W-method of Verwer, Spee, Blom & Hundsdorfer
-(SIAM J Sci Comput 1999), gamma = 1 + 1/sqrt(2):
+Two Rosenbrock W-methods share the step control, the schedule handling and the linear algebra
+(``IntegratorParams.method``):
 
-    (I - gamma h J) k1 = f(y_n)
-    (I - gamma h J) k2 = f(y_n + h k1) - 2 k1
-    y_{n+1} = y_n + 3/2 h k1 + 1/2 h k2,     error estimate h/2 (k1 + k2)
+- ``"ros34pw2"`` (default): ROS34PW2 of Rang & Angermann (BIT 2005), four stages, order 3 with
+  an embedded order-2 solution for the error estimate, stiffly accurate, L-stable, gamma =
+  0.435866521508459.  Taken here in the C form of Hairer & Wanner (Solving ODEs II, IV.7:
+  u_i = sum_j gamma_ij k_j), so that no product with J is needed: with v_i = u_i / h,
 
-As a W-method it keeps order 2 with any approximation J of the Jacobian, so J holds only the
-stiff parts: the contact/friction/joint damping d(q_ddot)/d(q_dot) = M^-1 D (friction with a
-small regularisation velocity is the stiffest term), the kinematic identity dq/dt = q_dot, and
-the diagonal derivatives of the CE lengths (stiff at low activation) and of the activations.
+      (I - gamma h J) v_i = gamma (f(t + c_i h, y + h sum_j<i a_ij v_j) + sum_j<i d_ij v_j)
+      y_{n+1} = y_n + h sum_i m_i v_i,      error estimate h sum_i (m_i - m^_i) v_i
+
+  (A = alpha Gamma^-1, D = -Gamma^-1 off the diagonal, m = b Gamma^-1, m^ = b^ Gamma^-1; the
+  stage times c_i = sum_j alpha_ij), four derivative evaluations a step.
+- ``"ros2"``: the two-stage second-order method of Verwer, Spee, Blom & Hundsdorfer (SIAM J Sci
+  Comput 1999), gamma = 1 + 1/sqrt(2), two evaluations a step; the integrator of brake-env up
+  to version 0.1 (its error estimate is first order):
+
+      (I - gamma h J) k1 = f(y_n)
+      (I - gamma h J) k2 = f(y_n + h k1) - 2 k1
+      y_{n+1} = y_n + 3/2 h k1 + 1/2 h k2,     error estimate h/2 (k1 + k2)
+
+As W-methods they keep their order with any approximation J of the Jacobian (the time
+derivative of the schedule included, taken as zero), so J holds only the stiff parts: the
+contact/friction/joint damping d(q_ddot)/d(q_dot) = M^-1 D (friction with a small
+regularisation velocity is the stiffest term), the kinematic identity dq/dt = q_dot, and the
+diagonal derivatives of the CE lengths (stiff at low activation) and of the activations.
 Solving with this J costs one 9x9 Cholesky factorisation per step.  Steps adapt to a mixed
 absolute/relative tolerance, so the relaxed and braking phases take large steps and the crash
 small ones; no randomness, threads or reductions enter, so results are bitwise reproducible.
 
 The inputs of one call are records, not positional lists (numba-compatible NamedTuples):
 :class:`Schedule` (stimulation ramp, crash pulse, belt rest lengths), :class:`StepControl`
-(tolerances and step limits), :class:`PeakTracker` (running maxima of the crash outputs) and
-:class:`Recording` (buffers for time series); :func:`integrate` returns :class:`IntegrationStats`.
+(method, tolerances and step limits), :class:`PeakTracker` (running maxima of the crash
+outputs) and :class:`Recording` (buffers for time series); :func:`integrate` returns
+:class:`IntegrationStats`.
 
 Stimulation follows a ramp schedule: ``u_from`` until ``ramp_start``, linear to ``u_to`` at
 ``ramp_end``, ``u_to`` afterwards (``ramp_start == ramp_end`` is a step).  The vehicle
@@ -34,6 +50,7 @@ import numpy as np
 from brake_env._jit import kernel
 from brake_env.model.body import N_COORDS, cholesky_factor, cholesky_substitute
 from brake_env.model.muscles import CONST_ACT_DYNAMICS, MUS_D_ANKLE, MUS_D_HIP, MUS_D_KNEE
+from brake_env.params import INTEGRATION_METHODS
 from brake_env.simulator.derivative import (
     D_CHEST_X,
     D_F_AJ,
@@ -62,7 +79,44 @@ from brake_env.simulator.derivative import (
     state_derivative,
 )
 
+METHOD_ROS2 = INTEGRATION_METHODS.index("ros2")
+METHOD_ROS34PW2 = INTEGRATION_METHODS.index("ros34pw2")
+
 GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+"""ROS2's gamma."""
+
+ROS34PW2_GAMMA = 0.435866521508459
+ROS34PW2_ALPHA = np.array([
+    [0.0, 0.0, 0.0, 0.0],
+    [0.87173304301691801, 0.0, 0.0, 0.0],
+    [0.84457060015369423, -0.11299064236484185, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0]])
+ROS34PW2_GAMMA_MATRIX = np.array([
+    [ROS34PW2_GAMMA, 0.0, 0.0, 0.0],
+    [-0.87173304301691801, ROS34PW2_GAMMA, 0.0, 0.0],
+    [-0.90338057013044082, 0.054180672388095326, ROS34PW2_GAMMA, 0.0],
+    [0.24212380706095346, -1.2232505839045147, 0.54526025533510214, ROS34PW2_GAMMA]])
+ROS34PW2_B = np.array([0.24212380706095346, -1.2232505839045147, 1.5452602553351020,
+                       ROS34PW2_GAMMA])
+ROS34PW2_B_EMBEDDED = np.array([0.37810903145819369, -0.096042292212423178, 0.5,
+                                0.2179332607542295])
+"""ROS34PW2's published coefficients (Rang & Angermann 2005, Table 2): alpha_ij, gamma_ij,
+the weights b_i of the order-3 solution and b^_i of the embedded order-2 one."""
+
+
+def c_form(alpha: np.ndarray, gamma: np.ndarray, b: np.ndarray, b_embedded: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(A, D, m, m - m^, c) of a Rosenbrock method in the C form (see the module docstring)."""
+    inverse = np.linalg.inv(gamma)
+    couple = -inverse
+    np.fill_diagonal(couple, 0.0)
+    m = b @ inverse
+    return alpha @ inverse, couple, m, m - b_embedded @ inverse, alpha.sum(axis=1)
+
+
+R34_A, R34_D, R34_M, R34_E, R34_C = c_form(ROS34PW2_ALPHA, ROS34PW2_GAMMA_MATRIX, ROS34PW2_B,
+                                            ROS34PW2_B_EMBEDDED)
+R34_STAGES = 4
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -120,13 +174,14 @@ class Schedule(NamedTuple):
 
 class StepControl(NamedTuple):
     """Error control and limits: per-component absolute tolerances (30,), relative tolerance,
-    largest and smallest step (s), most steps per call."""
+    largest and smallest step (s), most steps per call, and the method (``METHOD_*``)."""
 
     atol: np.ndarray
     rtol: float
     max_step: float
     min_step: float
     max_steps: int
+    method: int
 
 
 class PeakTracker(NamedTuple):
@@ -213,14 +268,13 @@ def _muscle_arms(muscles, i):
 
 
 @kernel
-def _factor(M, damping, jac, muscles, h, chol):
-    """Cholesky factor of the velocity block of (I - gamma h J) into chol.
+def _factor(M, damping, jac, muscles, gh, chol):
+    """Cholesky factor of the velocity block of (I - gh J) into chol (gh = gamma h, s).
 
     With the CE lengths and q eliminated, the block is M - gamma h D + sum_i w_i d_i d_i^T, where
     d_i are muscle i's moment arms (right hip, knee, ankle) and w_i couples its SEE stiffness
     k_i and CE rate derivatives.  False if not positive definite (the step is then rejected)."""
     n = M.shape[0]
-    gh = GAMMA * h
     for i in range(n):
         for j in range(i + 1):
             chol[i, j] = M[i, j] - gh * damping[i, j]
@@ -248,9 +302,8 @@ def _update_belt_history(belt_state, diag):
 
 
 @kernel
-def _solve_stage(r, h, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
-    """k = (I - gamma h J)^-1 r for the structured J (see :func:`_factor`)."""
-    gh = GAMMA * h
+def _solve_stage(r, gh, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
+    """k = (I - gh J)^-1 r for the structured J (see :func:`_factor`)."""
     for a in range(N_COORDS):
         acc = 0.0
         for b in range(N_COORDS):
@@ -298,6 +351,130 @@ def _observe(t, y, diag, tracker):
             peak_times[p] = t - tracker.ref_time
 
 
+class StepWork(NamedTuple):
+    """Scratch arrays of one :func:`integrate` call (stage slopes, trial state, linear
+    algebra), allocated once per call by :func:`_step_work`."""
+
+    stages: np.ndarray
+    slope: np.ndarray
+    residual: np.ndarray
+    y_new: np.ndarray
+    diag: np.ndarray
+    M: np.ndarray
+    damping: np.ndarray
+    jac: np.ndarray
+    chol: np.ndarray
+    rhs_v: np.ndarray
+    kv: np.ndarray
+    u: np.ndarray
+
+
+@kernel
+def _step_work():
+    return StepWork(np.empty((R34_STAGES, N_STATE)), np.empty(N_STATE), np.empty(N_STATE),
+                    np.empty(N_STATE), np.empty(N_DIAG), np.empty((N_COORDS, N_COORDS)),
+                    np.empty((N_COORDS, N_COORDS)), np.empty(N_JAC),
+                    np.empty((N_COORDS, N_COORDS)), np.empty(N_COORDS), np.empty(N_COORDS),
+                    np.empty(N_MUSCLES))
+
+
+@kernel
+def _stage_derivative(y, t, schedule, model, ws, work):
+    """f at a stage (no Jacobian) into ``work.slope``; False if not finite."""
+    stimulation_at(t, schedule, work.u)
+    return state_derivative(y, work.u, vehicle_acceleration_at(t, schedule),
+                            schedule.belt_state, model, ws, work.slope, work.diag, False,
+                            work.M, work.damping, work.jac)
+
+
+@kernel
+def _error_norm(y, y_new, error, h, control):
+    """RMS over the state of h error_i / (atol_i + rtol max(|y_i|, |y_new_i|))."""
+    acc = 0.0
+    for i in range(N_STATE):
+        scale = control.atol[i] + control.rtol * max(abs(y[i]), abs(y_new[i]))
+        e = h * error[i] / scale
+        acc += e * e
+    return np.sqrt(acc / N_STATE)
+
+
+@kernel
+def _ros2_attempt(y, t, h, ydot, M, damping, diag_jac, model, schedule, control, ws, work,
+                  act_dynamics):
+    """One ROS2 step from (t, y) with the factorised (I - gamma h J) in ``work.chol``: the
+    new state into ``work.y_new``; returns (error norm, inf if a stage failed; evaluations)."""
+    gh = GAMMA * h
+    k1 = work.stages[0]
+    k2 = work.stages[1]
+    y2 = work.y_new
+    muscles = model.muscles
+    _solve_stage(ydot, gh, M, diag_jac, muscles, work.chol, work.rhs_v, work.kv, k1,
+                 act_dynamics)
+    for i in range(N_STATE):
+        y2[i] = y[i] + h * k1[i]
+    if not _stage_derivative(y2, t + h, schedule, model, ws, work):
+        return np.inf, 1
+    r2 = work.residual
+    for i in range(N_STATE):
+        r2[i] = work.slope[i] - 2.0 * k1[i]
+    _solve_stage(r2, gh, M, diag_jac, muscles, work.chol, work.rhs_v, work.kv, k2,
+                 act_dynamics)
+    for i in range(N_STATE):
+        y2[i] = y[i] + h * (1.5 * k1[i] + 0.5 * k2[i])
+        r2[i] = 0.5 * (k1[i] + k2[i])
+    return _error_norm(y, y2, r2, h, control), 1
+
+
+@kernel
+def _ros34pw2_attempt(y, t, h, ydot, M, damping, diag_jac, model, schedule, control, ws, work,
+                      act_dynamics):
+    """One ROS34PW2 step (C form, see the module docstring); as :func:`_ros2_attempt`."""
+    gh = ROS34PW2_GAMMA * h
+    v = work.stages
+    stage_y = work.y_new
+    r = work.residual
+    muscles = model.muscles
+    evals = 0
+    for s in range(R34_STAGES):
+        if s == 0:
+            for i in range(N_STATE):
+                r[i] = ROS34PW2_GAMMA * ydot[i]
+        else:
+            for i in range(N_STATE):
+                acc = 0.0
+                for j in range(s):
+                    acc += R34_A[s, j] * v[j, i]
+                stage_y[i] = y[i] + h * acc
+            evals += 1
+            if not _stage_derivative(stage_y, t + R34_C[s] * h, schedule, model, ws, work):
+                return np.inf, evals
+            for i in range(N_STATE):
+                acc = work.slope[i]
+                for j in range(s):
+                    acc += R34_D[s, j] * v[j, i]
+                r[i] = ROS34PW2_GAMMA * acc
+        _solve_stage(r, gh, M, diag_jac, muscles, work.chol, work.rhs_v, work.kv, v[s],
+                     act_dynamics)
+    for i in range(N_STATE):
+        new = 0.0
+        error = 0.0
+        for s in range(R34_STAGES):
+            new += R34_M[s] * v[s, i]
+            error += R34_E[s] * v[s, i]
+        stage_y[i] = y[i] + h * new
+        r[i] = error
+    return _error_norm(y, stage_y, r, h, control), evals
+
+
+@kernel
+def _step_ratio(err, third_order):
+    """Next step over this one for an error norm err: 0.9 err^(-1/(p+1)), p the order of the
+    error estimate (2 for ROS34PW2, 1 for ROS2)."""
+    if third_order:
+        return 0.9 / np.cbrt(err)
+    return 0.9 / np.sqrt(err)
+
+
 @kernel
 def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, diag_out):
     """Integrate y (30,, in place) from t0 to t_end (s) with first step h0 (s).
@@ -308,27 +485,16 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
     the diagnostics of the final state.  Returns :class:`IntegrationStats`.
     """
     ws = make_workspace()
+    work = _step_work()
     act_dynamics = model.muscle_const[CONST_ACT_DYNAMICS] != 0.0
+    third_order = control.method == METHOD_ROS34PW2
+    gamma = ROS34PW2_GAMMA if third_order else GAMMA
     ydot = np.empty(N_STATE)
-    ydot2 = np.empty(N_STATE)
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    y2 = np.empty(N_STATE)
-    r2 = np.empty(N_STATE)
     diag = np.empty(N_DIAG)
-    diag2 = np.empty(N_DIAG)
     M = np.empty((N_COORDS, N_COORDS))
-    M2 = np.empty((N_COORDS, N_COORDS))
     damping = np.empty((N_COORDS, N_COORDS))
     diag_jac = np.empty(N_JAC)
-    scratch_jac = np.empty(N_JAC)
-    muscles = model.muscles
-    chol = np.empty((N_COORDS, N_COORDS))
-    rhs_v = np.empty(N_COORDS)
-    kv = np.empty(N_COORDS)
     u = np.empty(N_MUSCLES)
-    atol = control.atol
-    rtol = control.rtol
     max_step = control.max_step
     min_step = control.min_step
     belt_state = schedule.belt_state
@@ -373,43 +539,30 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
                 if t < corner < t + h * (1.0 + CORNER_TOLERANCE):
                     h = corner - t
             t_new = t + h
-            if not _factor(M, damping, diag_jac, muscles, h, chol):
+            if not _factor(M, damping, diag_jac, model.muscles, gamma * h, work.chol):
                 rejected += 1
                 h *= 0.25
                 if h < min_step:
                     status = STATUS_STEP_UNDERFLOW
                     break
                 continue
-            _solve_stage(ydot, h, M, diag_jac, muscles, chol, rhs_v, kv, k1, act_dynamics)
-            for i in range(N_STATE):
-                y2[i] = y[i] + h * k1[i]
-            stimulation_at(t_new, schedule, u)
-            accel = vehicle_acceleration_at(t_new, schedule)
-            evals += 1
-            ok = state_derivative(y2, u, accel, belt_state, model, ws, ydot2, diag2, False, M2,
-                                  damping, scratch_jac)
-            err = np.inf
-            if ok:
-                for i in range(N_STATE):
-                    r2[i] = ydot2[i] - 2.0 * k1[i]
-                _solve_stage(r2, h, M, diag_jac, muscles, chol, rhs_v, kv, k2, act_dynamics)
-                acc = 0.0
-                for i in range(N_STATE):
-                    y2[i] = y[i] + h * (1.5 * k1[i] + 0.5 * k2[i])
-                    scale = atol[i] + rtol * max(abs(y[i]), abs(y2[i]))
-                    e = 0.5 * h * (k1[i] + k2[i]) / scale
-                    acc += e * e
-                err = np.sqrt(acc / N_STATE)
+            if third_order:
+                err, n_evals = _ros34pw2_attempt(y, t, h, ydot, M, damping, diag_jac, model,
+                                                 schedule, control, ws, work, act_dynamics)
+            else:
+                err, n_evals = _ros2_attempt(y, t, h, ydot, M, damping, diag_jac, model,
+                                             schedule, control, ws, work, act_dynamics)
+            evals += n_evals
             if err <= 1.0:
                 t = t_new if t_new < t_end else t_end
                 for i in range(N_STATE):
-                    y[i] = y2[i]
+                    y[i] = work.y_new[i]
                 steps += 1
-                factor = 5.0 if err < 1e-4 else min(5.0, 0.9 / np.sqrt(err))
+                factor = 5.0 if err < 1e-4 else min(5.0, _step_ratio(err, third_order))
                 h = h * max(factor, 0.2)
                 break
             rejected += 1
-            h = h * (0.25 if not np.isfinite(err) else max(0.2, 0.9 / np.sqrt(err)))
+            h = h * (0.25 if not np.isfinite(err) else max(0.2, _step_ratio(err, third_order)))
             if h < min_step:
                 status = STATUS_STEP_UNDERFLOW
                 break
@@ -421,7 +574,8 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
 
 
 __all__ = [
-    "N_PEAKS", "PEAK_NAMES", "STATUS_MESSAGES", "STATUS_OK",
+    "METHOD_ROS2", "METHOD_ROS34PW2", "N_PEAKS", "PEAK_NAMES",
+    "STATUS_MESSAGES", "STATUS_OK",
     "IntegrationStats", "PeakTracker", "Recording", "Schedule", "StepControl", "integrate",
     "no_recording", "untracked_peaks",
 ]

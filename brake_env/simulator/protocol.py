@@ -27,7 +27,7 @@ import numpy as np
 from brake_env._jit import kernel
 from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import CrashPulse
-from brake_env.params import MUSCLE_NAMES, ModelParams
+from brake_env.params import INTEGRATION_METHODS, MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import (
     BELT_AX,
     BELT_AY,
@@ -111,6 +111,7 @@ def compile_protocol(params: ModelParams) -> Protocol:
     """The :class:`Protocol` of a parameter set."""
     pr, it = params.protocol, params.integrator
     atol = absolute_tolerances(params)
+    method = INTEGRATION_METHODS.index(it.method)
     return Protocol(
         t_seated=float(pr.seated_duration),
         t_ramp_end=float(pr.seated_duration + pr.ramp_duration),
@@ -123,9 +124,9 @@ def compile_protocol(params: ModelParams) -> Protocol:
         max_heel_distance=float(pr.max_heel_distance),
         max_hat_com_height=float(pr.max_hat_com_height),
         braking=StepControl(atol, float(it.rtol), float(it.max_step), float(it.min_step),
-                            int(it.max_steps)),
+                            int(it.max_steps), method),
         crash=StepControl(atol, float(it.rtol), float(it.max_step_crash), float(it.min_step),
-                          int(it.max_steps)),
+                          int(it.max_steps), method),
     )
 
 
