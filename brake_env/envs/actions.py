@@ -34,11 +34,12 @@ def to_stimulation(action: Any, raw_stimulation: bool, batch_shape: tuple[int, .
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape} (one value per muscle: "
                          f"{', '.join(MUSCLE_NAMES)}), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    if raw_stimulation:
-        return np.clip(a, 0.0, 1.0)
-    return np.clip((a + 1.0) * 0.5, 0.0, 1.0)
+    # The ufuncs rather than np.clip: a single environment's step is short enough that
+    # np.clip's dispatch costs a tenth of it.
+    stimulation = np.maximum(a, 0.0) if raw_stimulation else np.maximum((a + 1.0) * 0.5, 0.0)
+    return np.minimum(stimulation, 1.0, out=stimulation)
 
 
 __all__ = ["action_space", "to_stimulation"]
