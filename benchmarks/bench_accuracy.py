@@ -5,8 +5,9 @@ the same random trials (``crash="always"``, so rejected postures count too) and 
 episodes with random actions, and prints the wall time, the derivative evaluations per
 environment step and the 99th percentile over trials of the relative error of every pre-impact
 variable and crash peak against a ROS34PW2 solution at 1 % of the tolerances and steps of at
-most 1 ms before impact and 0.1 ms in the crash.  Relative errors use a floor per quantity (50 N, 5 mm, 1 deg) so that values
-near zero do not dominate.  This is the evidence behind ``IntegratorParams``' defaults.
+most 1 ms before impact and 0.1 ms in the crash.  Relative errors use a floor per quantity
+(50 N, 5 mm, 1 deg) so that values near zero do not dominate.  This is the evidence behind
+``IntegratorParams``' defaults.
 
 Run: ``python benchmarks/bench_accuracy.py [--trials 300] [--episodes 4] [--json OUT]``
 """

@@ -3,6 +3,8 @@ comparison: the record that a refactor must reproduce bit for bit.
 
 ``python tests/golden_rollouts.py`` rewrites ``tests/data/golden_rollouts.json.gz``; do that only
 when a change is *meant* to alter the environments' numbers, and say so in the commit.
+``tests/data/golden_rollouts_ros2.json.gz`` is never rewritten: the record of brake-env 0.1's
+integrator, which ``method="ros2"`` must keep reproducing.
 """
 
 from __future__ import annotations
@@ -18,8 +20,13 @@ import gymnasium as gym
 import numpy as np
 
 import brake_env  # noqa: F401  (registers the environments)
+from brake_env.params import ModelParams
 
 GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts.json.gz"
+ROS2_GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts_ros2.json.gz"
+"""The same rollouts recorded with brake-env 0.1's ROS2 integrator (before ROS34PW2 became the
+default), reproduced by :data:`ROS2_INTEGRATOR`."""
+ROS2_INTEGRATOR = {"method": "ros2", "max_step": 2e-3, "max_step_crash": 2e-4}
 
 
 def canonical(value: Any) -> Any:
@@ -78,13 +85,16 @@ def _vector(env_id: str, num_envs: int, seed: int, n_steps: int, kwargs: dict[st
     return steps
 
 
-def rollouts() -> dict[str, Any]:
-    """Every recorded rollout, canonicalised."""
-    crash_fast = {"time_to_impact_range": (0.2, 0.4)}
+def rollouts(integrator: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Every recorded rollout, canonicalised (``integrator``: overrides of the default
+    ``params.integrator``)."""
+    extra = {"params": ModelParams().replace(integrator=integrator)} if integrator else {}
+    crash_fast = {"time_to_impact_range": (0.2, 0.4), **extra}
     return canonical({
-        "posture_single": _single("BrakePosture-v0", 0, 3, {}),
-        "posture_random_context": _single("BrakePosture-v0", 10, 2, {"randomize_context": True}),
-        "posture_vector": _vector("BrakePosture-v0", 3, 20, 3, {}),
+        "posture_single": _single("BrakePosture-v0", 0, 3, extra),
+        "posture_random_context": _single("BrakePosture-v0", 10, 2,
+                                          {"randomize_context": True, **extra}),
+        "posture_vector": _vector("BrakePosture-v0", 3, 20, 3, extra),
         "crash_single": _single("BrakeCrash-v0", 0, 2, crash_fast),
         "crash_random_context": _single("BrakeCrash-v0", 30, 1,
                                         {**crash_fast, "randomize_context": True,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import gzip
 import json
 
-from golden_rollouts import GOLDEN_PATH, rollouts
+from golden_rollouts import GOLDEN_PATH, ROS2_GOLDEN_PATH, ROS2_INTEGRATOR, rollouts
 
 
 def _first_difference(a, b, path="") -> str | None:
@@ -35,4 +35,12 @@ def test_rollouts_match_the_recorded_golden_file_bitwise():
     with gzip.open(GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
     now = json.loads(json.dumps(rollouts()))
+    assert _first_difference(now, golden) is None, _first_difference(now, golden)
+
+
+def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
+    """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit."""
+    with gzip.open(ROS2_GOLDEN_PATH, "rt", encoding="utf-8") as f:
+        golden = json.load(f)
+    now = json.loads(json.dumps(rollouts(ROS2_INTEGRATOR)))
     assert _first_difference(now, golden) is None, _first_difference(now, golden)

@@ -529,7 +529,10 @@ class BrakeCrashEnv(gym.Env):
     identical to N single environments (sub-env i seeded with seed + i).
 
     ## Version History
-    * v0: Initial version (Hardin et al. 2004 model; brake-env 0.1).
+    * v0: Initial version (Hardin et al. 2004 model; brake-env 0.1, unreleased).  Its numbers
+      changed before release with the integrator, ROS34PW2 instead of ROS2:
+      `params.integrator` with `method="ros2"`, `max_step=2e-3`, `max_step_crash=2e-4` gives
+      the earlier ones bit for bit.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}

@@ -282,7 +282,10 @@ class BrakePostureEnv(gym.Env):
     the trials of all N environments in two compiled calls over the CPU cores.
 
     ## Version History
-    * v0: Initial version (Hardin et al. 2004 protocol; brake-env 0.1).
+    * v0: Initial version (Hardin et al. 2004 protocol; brake-env 0.1, unreleased).  Its numbers
+      changed before release with the integrator, ROS34PW2 instead of ROS2:
+      `params.integrator` with `method="ros2"`, `max_step=2e-3`, `max_step_crash=2e-4` gives
+      the earlier ones bit for bit.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
