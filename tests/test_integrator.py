@@ -55,6 +55,21 @@ def test_ros34pw2_coefficients_satisfy_the_order_conditions():
     assert np.allclose(ROS34PW2_B, ROS34PW2_ALPHA[-1] + ROS34PW2_GAMMA_MATRIX[-1], atol=1e-14)
 
 
+def test_ros34pw2_is_l_stable():
+    """R(z) = 1 + z b^T (I - z B)^-1 1 (B = alpha + Gamma): |R| <= 1 on the imaginary axis
+    and in the left half-plane, R -> 0 at infinity."""
+    beta = ROS34PW2_ALPHA + ROS34PW2_GAMMA_MATRIX
+
+    def stability(z):
+        return 1.0 + z * ROS34PW2_B @ np.linalg.solve(np.eye(4) - z * beta, np.ones(4))
+
+    magnitudes = np.logspace(-3, 6, 400)
+    assert max(abs(stability(1j * y)) for y in magnitudes) <= 1.0 + 1e-12
+    assert max(abs(stability(-x + 1j * y)) for x in magnitudes[::10]
+               for y in magnitudes[::10]) < 1.0
+    assert abs(stability(-1e9)) < 1e-8
+
+
 def _rosenbrock_k_form(f, jac, y, h):
     """One step of the textbook form (Hairer & Wanner IV.7.4):
     (I - h gamma J) k_i = h f(y + sum alpha_ij k_j) + h J sum gamma_ij k_j."""

@@ -399,8 +399,7 @@ def _error_norm(y, y_new, error, h, control):
 
 
 @kernel
-def _ros2_attempt(y, t, h, ydot, M, damping, diag_jac, model, schedule, control, ws, work,
-                  act_dynamics):
+def _ros2_attempt(y, t, h, ydot, M, diag_jac, model, schedule, control, ws, work, act_dynamics):
     """One ROS2 step from (t, y) with the factorised (I - gamma h J) in ``work.chol``: the
     new state into ``work.y_new``; returns (error norm, inf if a stage failed; evaluations)."""
     gh = GAMMA * h
@@ -426,7 +425,7 @@ def _ros2_attempt(y, t, h, ydot, M, damping, diag_jac, model, schedule, control,
 
 
 @kernel
-def _ros34pw2_attempt(y, t, h, ydot, M, damping, diag_jac, model, schedule, control, ws, work,
+def _ros34pw2_attempt(y, t, h, ydot, M, diag_jac, model, schedule, control, ws, work,
                       act_dynamics):
     """One ROS34PW2 step (C form, see the module docstring); as :func:`_ros2_attempt`."""
     gh = ROS34PW2_GAMMA * h
@@ -547,11 +546,11 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
                     break
                 continue
             if third_order:
-                err, n_evals = _ros34pw2_attempt(y, t, h, ydot, M, damping, diag_jac, model,
-                                                 schedule, control, ws, work, act_dynamics)
+                err, n_evals = _ros34pw2_attempt(y, t, h, ydot, M, diag_jac, model, schedule,
+                                                 control, ws, work, act_dynamics)
             else:
-                err, n_evals = _ros2_attempt(y, t, h, ydot, M, damping, diag_jac, model,
-                                             schedule, control, ws, work, act_dynamics)
+                err, n_evals = _ros2_attempt(y, t, h, ydot, M, diag_jac, model, schedule,
+                                             control, ws, work, act_dynamics)
             evals += n_evals
             if err <= 1.0:
                 t = t_new if t_new < t_end else t_end
