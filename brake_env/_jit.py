@@ -16,8 +16,10 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import numba
+import numpy as np
 from numba import njit
 
 NUMBA_CACHE_ROOT = Path.home() / ".cache" / "brake_env" / "numba"
@@ -43,3 +45,49 @@ _use_digest_cache_folder()
 
 kernel = njit(cache=True, nogil=True, error_model="numpy")
 inline_kernel = njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+class DirectCall:
+    """Calls a kernel's compiled code without numba's type dispatch while its arguments after
+    the first are the very objects of the last call and the first is an array of the same
+    type; any other call goes through the dispatcher and becomes the new reference.
+
+    A BrakeCrash-v0 step passes a dozen records of arrays; resolving their types costs numba
+    about 10 us a call, most of a single environment's Python overhead.  Identity is a safe
+    key: the records are immutable NamedTuples kept alive here, so the same objects have the
+    same types.  The first argument (the row selection, new in every threaded call) is checked
+    by dtype, dimensions and flags, which are what its numba type is made of.  The reference is
+    one tuple, replaced whole, so threads calling at once never see half of one."""
+
+    def __init__(self, dispatcher: Any):
+        self.dispatcher = dispatcher
+        self._reference: tuple[tuple[Any, ...], tuple[Any, ...], Any] | None = None
+
+    @staticmethod
+    def _array_key(a: Any) -> tuple[Any, ...] | None:
+        if type(a) is not np.ndarray:
+            return None
+        f = a.flags
+        return a.dtype, a.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned
+
+    def __call__(self, first: Any, *rest: Any) -> Any:
+        reference = self._reference
+        if reference is not None:
+            args, key, entry = reference
+            if (len(rest) == len(args) and all(a is b for a, b in zip(rest, args, strict=True))
+                    and self._array_key(first) == key):
+                return entry(first, *rest)
+        result = self.dispatcher(first, *rest)
+        key = self._array_key(first)
+        signature = tuple(self.dispatcher.typeof_pyval(a) for a in (first, *rest))
+        overload = self.dispatcher.overloads.get(signature)
+        if key is not None and overload is not None:
+            self._reference = (rest, key, overload.entry_point)
+        return result
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"dispatcher": self.dispatcher}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.dispatcher = state["dispatcher"]
+        self._reference = None

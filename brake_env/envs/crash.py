@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from brake_env._jit import DirectCall
 from brake_env.envs.actions import action_space, to_stimulation
 from brake_env.envs.closed_loop import (
     N_OBS_RAW,
@@ -97,6 +98,7 @@ class CrashCore:
         self.raw_stimulation = cfg.raw_stimulation
         self.dt = cfg.dt
         self.runner = ThreadRunner(num_threads)
+        self._step_rows = DirectCall(step_rows)
         delay_steps = math.floor(cfg.neural_delay / self.dt + 1e-9)
         remainder = cfg.neural_delay - delay_steps * self.dt
         if remainder < 1e-12:
@@ -196,7 +198,7 @@ class CrashCore:
         r = self.rows
         was = r.impacted[select].copy()
         r.record_count[select] = 0
-        self.runner.run(step_rows, select, r, stimulation, self.model, self.protocol,
+        self.runner.run(self._step_rows, select, r, stimulation, self.model, self.protocol,
                         self.timing, self.weights, self.scale, self.obs, self.rew, self.terms)
         for i in select[r.impacted[select] & ~was]:
             self.stimulation_at_impact[i] = r.stimulation[i]
@@ -353,7 +355,7 @@ class CrashCore:
                 diag = diagnostics[k - 1] + w * (diagnostics[k] - diagnostics[k - 1])
             out.append(Snapshot(float(t - t0), q, diag, True, float(t - t0) - tti,
                                 float(r.target[i]), r.peaks[i].copy()))
-        return out
+        return out or [self.snapshot(i)]
 
     def close(self) -> None:
         self.runner.close()
