@@ -25,6 +25,9 @@ BrakePosture-v0:
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 BrakeCrash-v0:
+  # Tuned after the first full runs (README "BrakeCrash-v0 SAC", runs sac-crash1 to 3): the
+  # posture entry's entropy settings (-6.0 -> -4.4) and a horizon of about 50 control steps,
+  # gamma 0.98, enough to link the posture before impact to the crash peaks (-4.4 -> -3.6).
   n_envs: 16
   n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
@@ -35,7 +38,8 @@ BrakeCrash-v0:
   train_freq: 1
   gradient_steps: 4
   learning_rate: !!float 3e-4
-  gamma: 0.99
+  gamma: 0.98
   tau: 0.005
-  ent_coef: 'auto'
+  ent_coef: 'auto_0.1'
+  target_entropy: -18.0
   policy_kwargs: "dict(net_arch=[256, 256])"
