@@ -9,6 +9,9 @@ kernels it calls, so an edit (or an upgrade) of one module could leave stale mac
 the callers.  The compiled code is therefore kept in a folder named by a digest of the whole
 package's source (:func:`source_digest`), ``~/.cache/brake_env/numba/<digest>``; any change of
 the source starts a fresh folder.  Set ``NUMBA_CACHE_DIR`` to choose the folder yourself.
+
+:class:`DirectCall` calls a kernel's compiled code without numba's per-call type dispatch,
+for the single environment's step, where that dispatch was a tenth of the step.
 """
 
 from __future__ import annotations
