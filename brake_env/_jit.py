@@ -51,16 +51,16 @@ inline_kernel = njit(cache=True, nogil=True, error_model="numpy", inline="always
 
 
 class DirectCall:
-    """Calls a kernel's compiled code without numba's type dispatch while its arguments after
-    the first are the very objects of the last call and the first is an array of the same
-    type; any other call goes through the dispatcher and becomes the new reference.
+    """Calls a kernel's compiled code without numba's type dispatch while every argument has
+    the type it had at the last dispatched call: arrays the same dtype, dimensions and flags
+    (what their numba type is made of), everything else the very same object.  Any other call
+    goes through the dispatcher and becomes the new reference.
 
     A BrakeCrash-v0 step passes a dozen records of arrays; resolving their types costs numba
-    about 10 us a call, most of a single environment's Python overhead.  Identity is a safe
-    key: the records are immutable NamedTuples kept alive here, so the same objects have the
-    same types.  The first argument (the row selection, new in every threaded call) is checked
-    by dtype, dimensions and flags, which are what its numba type is made of.  The reference is
-    one tuple, replaced whole, so threads calling at once never see half of one."""
+    about 10 us a call, most of a single environment's Python overhead.  Identity is a safe key
+    for the records: they are immutable NamedTuples, kept alive here, so the same objects have
+    the same types.  The reference is one tuple, replaced whole, so threads calling at once
+    never see half of one."""
 
     def __init__(self, dispatcher: Any):
         self.dispatcher = dispatcher
@@ -73,19 +73,29 @@ class DirectCall:
         f = a.flags
         return a.dtype, a.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned
 
-    def __call__(self, first: Any, *rest: Any) -> Any:
+    def _matches(self, args: tuple[Any, ...], reference: tuple[Any, ...]) -> bool:
+        objects, keys, _ = reference
+        if len(args) != len(objects):
+            return False
+        for a, obj, key in zip(args, objects, keys, strict=True):
+            if key is None:
+                if a is not obj:
+                    return False
+            elif self._array_key(a) != key:
+                return False
+        return True
+
+    def __call__(self, *args: Any) -> Any:
         reference = self._reference
-        if reference is not None:
-            args, key, entry = reference
-            if (len(rest) == len(args) and all(a is b for a, b in zip(rest, args, strict=True))
-                    and self._array_key(first) == key):
-                return entry(first, *rest)
-        result = self.dispatcher(first, *rest)
-        key = self._array_key(first)
-        signature = tuple(self.dispatcher.typeof_pyval(a) for a in (first, *rest))
+        if reference is not None and self._matches(args, reference):
+            return reference[2](*args)
+        result = self.dispatcher(*args)
+        signature = tuple(self.dispatcher.typeof_pyval(a) for a in args)
         overload = self.dispatcher.overloads.get(signature)
-        if key is not None and overload is not None:
-            self._reference = (rest, key, overload.entry_point)
+        if overload is not None:
+            keys = tuple(self._array_key(a) for a in args)
+            objects = tuple(None if k is not None else a for a, k in zip(args, keys, strict=True))
+            self._reference = (objects, keys, overload.entry_point)
         return result
 
     def __getstate__(self) -> dict[str, Any]:

@@ -75,6 +75,10 @@ def test_a_new_object_or_another_row_type_goes_through_the_dispatcher():
     assert count["dispatched"] == 4 and out[2] == 36.0
     call(np.arange(4, dtype=np.int64)[::2], other, out)
     assert count["dispatched"] == 4
+    call(np.arange(4, dtype=np.int64)[::2], other, np.zeros(5))    # a new array, same type
+    assert count["dispatched"] == 4
+    call(np.arange(4, dtype=np.int64)[::2], other, np.zeros(5, dtype=np.float32))
+    assert count["dispatched"] == 5
 
 
 def test_pickling_drops_the_reference():
@@ -106,3 +110,18 @@ def test_crash_env_steps_equal_with_and_without_direct_calls(replace_protocol):
         return out
 
     assert run(True) == run(False)
+
+
+def test_vector_env_steps_stay_on_the_direct_path():
+    """New action arrays every step and new row subsets on every thread: dispatched only in the
+    first call (once by each thread that got there before the reference existed)."""
+    venv = gym.make_vec("BrakeCrash-v0", num_envs=6, vectorization_mode="vector_entry_point",
+                        num_threads=2)
+    core = venv.unwrapped.core
+    core._step_rows, count = _counting(core._step_rows.dispatcher)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        venv.step(rng.uniform(-1, 1, (6, 6)).astype(np.float32))
+    venv.close()
+    assert count["dispatched"] <= 2
