@@ -204,6 +204,15 @@ def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
 
 
 @inline_kernel
+def surface_depth(px, py, surfaces, k):
+    """Depth (m) of the point (px, py) below surface k's line: positive inside, before the
+    segment's ends are checked.  The cheap screen of :func:`surface_contact`, which starts
+    with it; a caller may skip the contact when it is not positive."""
+    return -((px - surfaces[k, SURF_AX]) * surfaces[k, SURF_NX]
+             + (py - surfaces[k, SURF_AY]) * surfaces[k, SURF_NY])
+
+
+@inline_kernel
 def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_smooth):
     """Force (fx, fy) of surface k on element e, a point at (px, py) moving at (vx, vy), with the
     normal force, the damping coefficients (c_n, c_t) >= 0 of the linearised law
@@ -216,15 +225,15 @@ def surface_contact(px, py, vx, vy, elements, e, surfaces, k, friction, v0, v_sm
     the end face's normal (the surface tangent) and tangent (minus the normal); its damping
     coefficients come back swapped, (c_t, c_n), so that c_n n n^T + c_t t t^T in the top's
     (n, t) is still the linearised law."""
+    p = surface_depth(px, py, surfaces, k)
+    if p <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     dx = px - surfaces[k, SURF_AX]
     dy = py - surfaces[k, SURF_AY]
     tx = surfaces[k, SURF_TX]
     ty = surfaces[k, SURF_TY]
     nx = surfaces[k, SURF_NX]
     ny = surfaces[k, SURF_NY]
-    p = -(dx * nx + dy * ny)
-    if p <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     along = dx * tx + dy * ty
     if (along < -surfaces[k, SURF_START_MARGIN]
             or along > surfaces[k, SURF_LENGTH] + surfaces[k, SURF_END_MARGIN]):

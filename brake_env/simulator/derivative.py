@@ -35,8 +35,6 @@ from brake_env.model.body import (
 from brake_env.model.cabin import (
     SEAT_BACK,
     SEAT_PAN,
-    SURF_AX,
-    SURF_AY,
     SURF_NX,
     SURF_NY,
     SURF_TX,
@@ -60,6 +58,7 @@ from brake_env.model.contacts import (
     belt_force,
     element_table,
     surface_contact,
+    surface_depth,
     toepan_heel_distance,
 )
 from brake_env.model.muscles import (
@@ -316,10 +315,8 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
         for k in range(n_surfaces):
             if not (mask >> k) & 1:
                 continue
-            # Most pairs are apart; screening them here, with the very expression that
-            # surface_contact starts with, skips its inlined body at no change of any bit.
-            if -((px - surfaces[k, SURF_AX]) * surfaces[k, SURF_NX]
-                 + (py - surfaces[k, SURF_AY]) * surfaces[k, SURF_NY]) <= 0.0:
+            # Most pairs are apart: screening them here skips the inlined contact law.
+            if surface_depth(px, py, surfaces, k) <= 0.0:
                 continue
             fx, fy, fn, c_n, c_t, depth = surface_contact(px, py, vx, vy, elements, e, surfaces,
                                                           k, friction, v0, v_smooth)
