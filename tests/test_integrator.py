@@ -21,6 +21,7 @@ from brake_env.simulator.integrator import (
     StepControl,
     c_form,
     integrate,
+    no_end_evaluation,
     no_recording,
     untracked_peaks,
 )
@@ -140,7 +141,7 @@ def _fixed_steps(method: int, h: float, y0: np.ndarray, t0: float, duration: flo
     schedule = Schedule(STIMULATION, STIMULATION, 0.0, 0.0, 1e9, pr.pulse_dt,
                         setup.pulse_samples, np.zeros(4))
     stats = integrate(y, t0, t0 + duration, h, setup.model, schedule, control,
-                      untracked_peaks(), no_recording(), np.zeros(N_DIAG))
+                      untracked_peaks(), no_recording(), np.zeros(N_DIAG), no_end_evaluation())
     assert stats.status == 0 and stats.rejected == 0
     return y
 

@@ -41,9 +41,12 @@ from brake_env.simulator.integrator import (
     PK_F_AJ,
     PK_F_CF,
     STATUS_OK,
+    EndEvaluation,
     PeakTracker,
     Recording,
     Schedule,
+    allocate_end_evaluations,
+    end_evaluation_row,
     integrate,
 )
 from brake_env.simulator.protocol import (
@@ -83,8 +86,10 @@ class EpisodeRows(NamedTuple):
     (N, 6) reaching the muscles at the end of the last step, ``history`` (N, hist_len, 6) ring of
     commanded stimulations, ``step`` (N,) control steps taken, ``impacted`` / ``done`` (N,),
     ``status`` (N,) integrator status, ``evaluations`` (N,) derivative evaluations so far,
-    ``pulses`` (N, n) / ``pulse_length`` (N,) the crash pulses, and the recording of the last
-    step (``record_*``, capacity 0 = off).
+    ``pulses`` (N, n) / ``pulse_length`` (N,) the crash pulses, the recording of the last
+    step (``record_*``, capacity 0 = off), and ``end_evaluation``, each row's last derivative
+    evaluation (:class:`~brake_env.simulator.integrator.EndEvaluation`), with which the next
+    step starts.
     """
 
     state: np.ndarray
@@ -113,6 +118,7 @@ class EpisodeRows(NamedTuple):
     record_state: np.ndarray
     record_diagnostics: np.ndarray
     record_count: np.ndarray
+    end_evaluation: EndEvaluation
 
 
 def allocate_episodes(n: int, history_length: int, pulse_width: int,
@@ -132,7 +138,8 @@ def allocate_episodes(n: int, history_length: int, pulse_width: int,
         record_time=np.zeros((n, record_capacity)),
         record_state=np.zeros((n, record_capacity, N_STATE)),
         record_diagnostics=np.zeros((n, record_capacity, N_DIAG)),
-        record_count=np.zeros(n, dtype=np.int64))
+        record_count=np.zeros(n, dtype=np.int64),
+        end_evaluation=allocate_end_evaluations(n, BELT_STATE_SIZE))
 
 
 class ControlTiming(NamedTuple):
@@ -226,7 +233,7 @@ def _advance(i, rows, t, t_stop, model, schedule, control, tracker, record_dt, d
                       tracker,
                       Recording(rows.record_time[i, n0:], rows.record_state[i, n0:],
                                 rows.record_diagnostics[i, n0:], record_dt),
-                      diag_out)
+                      diag_out, end_evaluation_row(rows.end_evaluation, i))
     rows.evaluations[i] += stats.evaluations
     rows.record_count[i] = n0 + stats.recorded
     if stats.status == STATUS_OK:

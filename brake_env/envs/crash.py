@@ -183,6 +183,7 @@ class CrashCore:
         r.status[i] = 0
         r.evaluations[i] = 0
         r.record_count[i] = 0
+        r.end_evaluation.valid[i] = False
         self.episode_return[i] = 0.0
         self.episode_length[i] = 0
         self.stimulation_at_impact[i] = 0.0

@@ -24,6 +24,7 @@ from brake_env.simulator.integrator import (
     Recording,
     Schedule,
     integrate,
+    no_end_evaluation,
     untracked_peaks,
 )
 from brake_env.simulator.protocol import (
@@ -144,7 +145,7 @@ def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end
         protocol.braking, untracked_peaks(),
         Recording(trials.record_time[i], trials.record_state[i], trials.record_diagnostics[i],
                   RECORD_MIN_DT),
-        trials.impact_diagnostics[i])
+        trials.impact_diagnostics[i], no_end_evaluation())
     trials.braking_status[i] = braking.status
     n_braking = braking.recorded
     trials.record_count[i] = n_braking
@@ -166,7 +167,7 @@ def _trial_row(i, trials, seated, model, protocol, crash_mode, u_floor, diag_end
                                     offsets),
         Recording(trials.record_time[i, n_braking:], trials.record_state[i, n_braking:],
                   trials.record_diagnostics[i, n_braking:], RECORD_MIN_DT),
-        diag_end)
+        diag_end, no_end_evaluation())
     trials.crash_status[i] = crash.status
     trials.crashed[i] = crash.status == STATUS_OK
     trials.record_count[i] = n_braking + crash.recorded

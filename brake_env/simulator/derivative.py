@@ -254,6 +254,20 @@ def make_workspace():
             np.empty(N_SEGMENTS), np.empty((3, N_COORDS)))
 
 
+@inline_kernel
+def activation_terms(u, y, i, mconst):
+    """Muscle i's activation a, da/dt (1/s) and d(da/dt)/da at state y and stimulation u (6,):
+    the only place where u enters the derivative.  Without activation dynamics a is the
+    stimulation itself (clipped to [u_min, 1]) and both rates are zero."""
+    u_min = mconst[CONST_U_MIN]
+    ui = min(max(u[i], u_min), 1.0)
+    if mconst[CONST_ACT_DYNAMICS] == 0.0:
+        return ui, 0.0, 0.0
+    a = max(y[IACT + i], u_min)
+    rate, drate = activation_rate(ui, a, mconst)
+    return a, rate, drate
+
+
 @kernel
 def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, want_jac, M, damping,
                      diag_jac):
@@ -403,19 +417,10 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
         Q[c + 1] += t_knee
         Q[c + 2] += t_ankle
 
-    act_dynamics = mconst[CONST_ACT_DYNAMICS] != 0.0
-    u_min = mconst[CONST_U_MIN]
     f_at = 0.0
     for i in range(N_MUSCLES):
-        ui = min(max(u[i], u_min), 1.0)
-        if act_dynamics:
-            a = max(y[IACT + i], u_min)
-            rate, drate = activation_rate(ui, a, mconst)
-            ydot[IACT + i] = rate
-        else:
-            a = ui
-            ydot[IACT + i] = 0.0
-            drate = 0.0
+        a, rate, drate = activation_terms(u, y, i, mconst)
+        ydot[IACT + i] = rate
         length_mt = musculotendon_length(i, q[3], q[4], q[5], muscles, mconst)
         force, ce_rate, dce, k_see, dce_dmt = muscle_state(i, length_mt, y[ILCE + i], a,
                                                            muscles, mconst)

@@ -75,6 +75,7 @@ from brake_env.simulator.derivative import (
     N_JAC,
     N_MUSCLES,
     N_STATE,
+    activation_terms,
     make_workspace,
     state_derivative,
 )
@@ -205,6 +206,87 @@ class Recording(NamedTuple):
     state: np.ndarray
     diagnostics: np.ndarray
     min_dt: float
+
+
+class EndEvaluation(NamedTuple):
+    """The last derivative evaluation of a call (at its end state), kept for the next call.
+
+    A closed-loop caller integrates one control interval per call, and each call starts from
+    the state at which the previous one ended, with a new stimulation.  The derivative is a
+    pure function of (y, u, vehicle acceleration, belt state), and with activation dynamics u
+    enters only da/dt and d(da/dt)/da; so the first evaluation of the next call is the stored
+    one with those 12 numbers recomputed, bit for bit (one evaluation with its Jacobian parts
+    of the 10-19 of a 10 ms interval).  The stored key (state, acceleration, belt state) is
+    compared with the new call's, so a reset, an impact (belts lock, the pulse starts) or a
+    belt history that moved falls back to a full evaluation.
+
+    ``valid`` (1,) bool, or (0,) for no memory (:func:`no_end_evaluation`); key ``y``
+    (N_STATE,), ``vehicle_accel`` (1,) m/s^2, ``belt_state`` (4,); the evaluation itself:
+    ``ydot`` (N_STATE,), ``diag`` (N_DIAG,), ``M`` and ``damping`` (9, 9), ``diag_jac``
+    (N_JAC,).  The integrator works in these buffers directly.
+    """
+
+    valid: np.ndarray
+    y: np.ndarray
+    vehicle_accel: np.ndarray
+    belt_state: np.ndarray
+    ydot: np.ndarray
+    diag: np.ndarray
+    M: np.ndarray
+    damping: np.ndarray
+    diag_jac: np.ndarray
+
+
+def allocate_end_evaluations(n: int, belt_state_size: int) -> EndEvaluation:
+    """An :class:`EndEvaluation` of n rows (leading dimension n, all invalid) for schedules
+    with belt states of ``belt_state_size``; row i is :func:`end_evaluation_row`."""
+    return EndEvaluation(
+        np.zeros(n, dtype=np.bool_), np.zeros((n, N_STATE)), np.zeros(n),
+        np.zeros((n, belt_state_size)), np.zeros((n, N_STATE)), np.zeros((n, N_DIAG)),
+        np.zeros((n, N_COORDS, N_COORDS)), np.zeros((n, N_COORDS, N_COORDS)),
+        np.zeros((n, N_JAC)))
+
+
+@kernel
+def end_evaluation_row(memory, i):
+    """Row i of an :func:`allocate_end_evaluations` record, as views."""
+    return EndEvaluation(memory.valid[i:i + 1], memory.y[i], memory.vehicle_accel[i:i + 1],
+                         memory.belt_state[i], memory.ydot[i], memory.diag[i], memory.M[i],
+                         memory.damping[i], memory.diag_jac[i])
+
+
+@kernel
+def no_end_evaluation():
+    """An :class:`EndEvaluation` that keeps nothing (whole trials: one call per phase)."""
+    return EndEvaluation(np.zeros(0, dtype=np.bool_), np.empty(N_STATE), np.empty(1),
+                         np.empty(0), np.empty(N_STATE), np.empty(N_DIAG),
+                         np.empty((N_COORDS, N_COORDS)), np.empty((N_COORDS, N_COORDS)),
+                         np.empty(N_JAC))
+
+
+@kernel
+def _end_evaluation_matches(memory, y, accel, belt_state):
+    if memory.valid.shape[0] == 0 or not memory.valid[0] or memory.vehicle_accel[0] != accel:
+        return False
+    for k in range(N_STATE):
+        if memory.y[k] != y[k]:
+            return False
+    for k in range(belt_state.shape[0]):
+        if memory.belt_state[k] != belt_state[k]:
+            return False
+    return True
+
+
+@kernel
+def _keep_end_evaluation(memory, y, accel, belt_state):
+    if memory.valid.shape[0] == 0:
+        return
+    for k in range(N_STATE):
+        memory.y[k] = y[k]
+    memory.vehicle_accel[0] = accel
+    for k in range(belt_state.shape[0]):
+        memory.belt_state[k] = belt_state[k]
+    memory.valid[0] = True
 
 
 class IntegrationStats(NamedTuple):
@@ -475,24 +557,34 @@ def _step_ratio(err, third_order):
 
 
 @kernel
-def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, diag_out):
+def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, diag_out,
+              memory):
     """Integrate y (30,, in place) from t0 to t_end (s) with first step h0 (s).
 
     ``model`` is the :class:`~brake_env.simulator.derivative.CompiledModel`, ``schedule`` a
     :class:`Schedule`, ``control`` a :class:`StepControl`; ``tracker`` (:class:`PeakTracker`)
     and ``recording`` (:class:`Recording`) are updated in place; ``diag_out`` (N_DIAG,) receives
-    the diagnostics of the final state.  Returns :class:`IntegrationStats`.
+    the diagnostics of the final state; ``memory`` (:class:`EndEvaluation`, or
+    :func:`no_end_evaluation`) supplies the first evaluation if the previous call ended at this
+    call's start, and keeps this call's last one.  Returns :class:`IntegrationStats`.
     """
     ws = make_workspace()
     work = _step_work()
-    act_dynamics = model.muscle_const[CONST_ACT_DYNAMICS] != 0.0
+    mconst = model.muscle_const
+    act_dynamics = mconst[CONST_ACT_DYNAMICS] != 0.0
     third_order = control.method == METHOD_ROS34PW2
     gamma = ROS34PW2_GAMMA if third_order else GAMMA
-    ydot = np.empty(N_STATE)
-    diag = np.empty(N_DIAG)
-    M = np.empty((N_COORDS, N_COORDS))
-    damping = np.empty((N_COORDS, N_COORDS))
-    diag_jac = np.empty(N_JAC)
+    # The top-of-step evaluation works in the memory's buffers, so the last one is kept as is.
+    ydot = memory.ydot
+    diag = memory.diag
+    M = memory.M
+    damping = memory.damping
+    diag_jac = memory.diag_jac
+    remember = memory.valid.shape[0] > 0
+    reuse = act_dynamics and _end_evaluation_matches(memory, y, vehicle_acceleration_at(
+        t0, schedule), schedule.belt_state)
+    if remember:
+        memory.valid[0] = False
     u = np.empty(N_MUSCLES)
     max_step = control.max_step
     min_step = control.min_step
@@ -509,11 +601,21 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
     while True:
         stimulation_at(t, schedule, u)
         accel = vehicle_acceleration_at(t, schedule)
-        evals += 1
-        if not state_derivative(y, u, accel, belt_state, model, ws, ydot, diag, True, M, damping,
-                                diag_jac):
-            status = STATUS_NONFINITE
-            break
+        if reuse:
+            reuse = False
+            for i in range(N_MUSCLES):
+                _, rate, drate = activation_terms(u, y, i, mconst)
+                ydot[IACT + i] = rate
+                diag_jac[JAC_DACT + i] = drate
+        else:
+            evals += 1
+            if not state_derivative(y, u, accel, belt_state, model, ws, ydot, diag, True, M,
+                                    damping, diag_jac):
+                status = STATUS_NONFINITE
+                break
+        if remember and t >= t_end:
+            # The key before the belt history below moves: the state this evaluation saw.
+            _keep_end_evaluation(memory, y, accel, belt_state)
         _observe(t, y, diag, tracker)
         _update_belt_history(belt_state, diag)
         # Record the first accepted state at or after each point of the grid t0 + k min_dt, so
@@ -575,6 +677,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
 __all__ = [
     "METHOD_ROS2", "METHOD_ROS34PW2", "N_PEAKS", "PEAK_NAMES",
     "STATUS_MESSAGES", "STATUS_OK",
-    "IntegrationStats", "PeakTracker", "Recording", "Schedule", "StepControl", "integrate",
+    "EndEvaluation", "IntegrationStats", "PeakTracker", "Recording", "Schedule", "StepControl",
+    "allocate_end_evaluations", "end_evaluation_row", "integrate", "no_end_evaluation",
     "no_recording", "untracked_peaks",
 ]

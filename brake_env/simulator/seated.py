@@ -40,7 +40,13 @@ from brake_env.simulator.derivative import (
     CompiledModel,
     compile_model,
 )
-from brake_env.simulator.integrator import Schedule, integrate, no_recording, untracked_peaks
+from brake_env.simulator.integrator import (
+    Schedule,
+    integrate,
+    no_end_evaluation,
+    no_recording,
+    untracked_peaks,
+)
 from brake_env.simulator.protocol import BELT_STATE_SIZE, compile_protocol
 
 INITIAL_PENETRATION = 0.003
@@ -133,7 +139,8 @@ def _relax(y: np.ndarray, model: CompiledModel, params: ModelParams) -> int:
     # The pulse interval is irrelevant without samples; 1 s keeps the division finite.
     schedule = Schedule(u, u, 0.0, 0.0, 0.0, 1.0, np.zeros(0), np.zeros(BELT_STATE_SIZE))
     stats = integrate(y, 0.0, protocol.t_seated, protocol.braking.max_step, model, schedule,
-                      protocol.braking, untracked_peaks(), no_recording(), np.zeros(N_DIAG))
+                      protocol.braking, untracked_peaks(), no_recording(), np.zeros(N_DIAG),
+                      no_end_evaluation())
     return stats.status
 
 
