@@ -25,9 +25,10 @@ BrakePosture-v0:
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 BrakeCrash-v0:
-  # Tuned after the first full runs (README "BrakeCrash-v0 SAC", runs sac-crash1 to 3): the
-  # posture entry's entropy settings (-6.0 -> -4.4) and a horizon of about 50 control steps,
-  # gamma 0.98, enough to link the posture before impact to the crash peaks (-4.4 -> -3.6).
+  # Tuned after the first full runs (README "BrakeCrash-v0 SAC", runs sac-crash1 to 4): the
+  # posture entry's entropy settings (-6.0 -> -4.4), a horizon of about 50 control steps,
+  # gamma 0.98, enough to link the posture before impact to the crash peaks (-4.4 -> -3.6),
+  # and 3-step returns (seed 2: -4.7 -> -3.2).
   n_envs: 16
   n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
@@ -39,6 +40,7 @@ BrakeCrash-v0:
   gradient_steps: 4
   learning_rate: !!float 3e-4
   gamma: 0.98
+  n_steps: 3
   tau: 0.005
   ent_coef: 'auto_0.1'
   target_entropy: -18.0
