@@ -38,9 +38,31 @@ def test_rollouts_match_the_recorded_golden_file_bitwise():
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
 
 
+SWITCH_FIXED = "crash_random_context"
+"""The one recorded rollout whose neural delay (25 ms) puts the stimulation switch inside the
+10 ms control step.  brake-env 0.1 evaluated the last stage of the step that ends on the switch
+(at the switch itself) with the stimulation after it; the integrator now uses the one before it
+(test_integrator.py: a switch inside a call equals two calls), so this rollout moves within
+the integrator's accuracy."""
+
+
 def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
-    """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit."""
+    """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit, except for
+    the stimulation switch inside a step (:data:`SWITCH_FIXED`), which moves only within the
+    integrator's accuracy: every episode summary value within 0.1 %, peak times within 0.5 ms."""
     with gzip.open(ROS2_GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
     now = json.loads(json.dumps(rollouts(ROS2_INTEGRATOR)))
+    fixed_now, fixed_golden = now.pop(SWITCH_FIXED), golden.pop(SWITCH_FIXED)
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
+    assert _first_difference(fixed_now, fixed_golden) is not None
+    for episode_now, episode_golden in zip(fixed_now, fixed_golden, strict=True):
+        summary_now = episode_now[-1]["info"]["summary"]
+        summary_golden = episode_golden[-1]["info"]["summary"]
+        assert summary_now.keys() == summary_golden.keys()
+        for key, value in summary_golden.items():
+            if isinstance(value, float):
+                tolerance = 5e-4 if key.startswith("t_") else 1e-3 * abs(value)
+                assert abs(summary_now[key] - value) <= tolerance, (key, summary_now[key], value)
+            else:
+                assert summary_now[key] == value, key

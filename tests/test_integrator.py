@@ -178,3 +178,31 @@ def test_unknown_method_is_rejected():
         ModelParams().replace(integrator={"method": "rk4"})
     with pytest.raises(ValueError, match="must be a number"):
         ModelParams().replace(contacts={"friction": "high"})
+
+
+@pytest.mark.parametrize("method", [METHOD_ROS2, METHOD_ROS34PW2])
+def test_a_stimulation_switch_inside_a_call_equals_two_calls(method):
+    """A step switch of the stimulation (a neural delay off the control grid) splits a call
+    into two with constant stimulation, bit for bit: the step that ends on the switch sees the
+    stimulation before it in every stage, its last one (at the switch itself) included."""
+    setup = trial_setup()
+    pr = setup.protocol
+    control = pr.braking._replace(method=method)
+    u_before = np.full(6, 0.05)
+    t0, switch, t_end = 1.0, 1.0047, 1.03
+
+    def run(calls):
+        y = setup.seated.copy()
+        h = 2e-3
+        for u_from, u_to, t_a, t_b in calls:
+            schedule = Schedule(u_from, u_to, switch, switch, 1e9, pr.pulse_dt,
+                                setup.pulse_samples, np.zeros(4))
+            stats = integrate(y, t_a, t_b, h, setup.model, schedule, control, untracked_peaks(),
+                              no_recording(), np.zeros(N_DIAG), no_end_evaluation())
+            assert stats.status == 0
+            h = stats.h
+        return y
+
+    one_call = run([(u_before, STIMULATION, t0, t_end)])
+    two_calls = run([(u_before, u_before, t0, switch), (STIMULATION, STIMULATION, switch, t_end)])
+    assert np.array_equal(one_call, two_calls)

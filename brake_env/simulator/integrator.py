@@ -37,7 +37,8 @@ outputs) and :class:`Recording` (buffers for time series); :func:`integrate` ret
 :class:`IntegrationStats`.
 
 Stimulation follows a ramp schedule: ``u_from`` until ``ramp_start``, linear to ``u_to`` at
-``ramp_end``, ``u_to`` afterwards (``ramp_start == ramp_end`` is a step).  The vehicle
+``ramp_end``, ``u_to`` afterwards (``ramp_start == ramp_end`` is a step; steps land on it, and
+every stage of a step takes the stimulation of the side on which the step starts).  The vehicle
 acceleration is a uniformly sampled pulse starting at ``pulse_start`` (zero outside it).
 """
 
@@ -461,9 +462,15 @@ def _step_work():
 
 
 @kernel
-def _stage_derivative(y, t, schedule, model, ws, work):
-    """f at a stage (no Jacobian) into ``work.slope``; False if not finite."""
-    stimulation_at(t, schedule, work.u)
+def _stage_derivative(y, t, t_step, schedule, model, ws, work):
+    """f at a stage (time t) of the step from t_step (no Jacobian) into ``work.slope``; False
+    if not finite.  A step switch of the stimulation (``ramp_start == ramp_end``) counts by the
+    step's start: steps end on it, and their last stage, at its very time, must still see the
+    stimulation before it."""
+    if schedule.ramp_start == schedule.ramp_end:
+        stimulation_at(t_step, schedule, work.u)
+    else:
+        stimulation_at(t, schedule, work.u)
     return state_derivative(y, work.u, vehicle_acceleration_at(t, schedule),
                             schedule.belt_state, model, ws, work.slope, work.diag, False,
                             work.M, work.damping, work.jac)
@@ -493,7 +500,7 @@ def _ros2_attempt(y, t, h, ydot, M, diag_jac, model, schedule, control, ws, work
                  act_dynamics)
     for i in range(N_STATE):
         y2[i] = y[i] + h * k1[i]
-    if not _stage_derivative(y2, t + h, schedule, model, ws, work):
+    if not _stage_derivative(y2, t + h, t, schedule, model, ws, work):
         return np.inf, 1
     r2 = work.residual
     for i in range(N_STATE):
@@ -527,7 +534,8 @@ def _ros34pw2_attempt(y, t, h, ydot, M, diag_jac, model, schedule, control, ws, 
                     acc += R34_A[s, j] * v[j, i]
                 stage_y[i] = y[i] + h * acc
             evals += 1
-            if not _stage_derivative(stage_y, t + R34_C[s] * h, schedule, model, ws, work):
+            if not _stage_derivative(stage_y, t + R34_C[s] * h, t, schedule, model, ws,
+                                     work):
                 return np.inf, evals
             for i in range(N_STATE):
                 acc = work.slope[i]
