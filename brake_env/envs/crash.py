@@ -46,6 +46,9 @@ RESET_OPTIONS = ("time_to_impact", *CONTEXT_OPTIONS)
 RECORD_MARGIN = 4
 """Recorded states per control step beyond the render substeps (the step's ends)."""
 
+_REWARD_KEYS = tuple(f"reward_{name}" for name in CRASH_TERMS)
+_PEAK_KEYS = tuple(f"peak_{name}" for name in PEAK_NAMES)
+"""Info keys of the reward terms and the crash peaks, in the order of their arrays."""
 
 def observation_table(params: ModelParams) -> list[tuple[str, str, float, float, float, float]]:
     """Rows (name, unit, offset, multiplier, low, high) of the raw observation (36 entries):
@@ -202,11 +205,30 @@ class CrashCore:
         self.runner.run(self._step_rows, select, r, stimulation, self.model, self.protocol,
                         self.timing, self.weights, self.scale, self.obs, self.rew, self.terms)
         for i in select[r.impacted[select] & ~was]:
-            self.stimulation_at_impact[i] = r.stimulation[i]
-            self.pre_impact[i] = pre_impact_variables(r.impact_diagnostics[i],
-                                                      r.impact_state[i], self.protocol)
+            self._freeze_impact(i)
         self.episode_return[select] += self.rew[select]
         self.episode_length[select] += 1
+
+    def step_row(self, select: np.ndarray, stimulation: np.ndarray) -> None:
+        """:meth:`step_rows` for one row, ``select`` of length 1, on the calling thread: the
+        same work with scalar bookkeeping (a fifth of the Python time of a single env's step
+        went into the one-row fancy indexing)."""
+        i = int(select[0])
+        r = self.rows
+        was = bool(r.impacted[i])
+        r.record_count[i] = 0
+        self._step_rows(select, r, stimulation, self.model, self.protocol, self.timing,
+                        self.weights, self.scale, self.obs, self.rew, self.terms)
+        if not was and r.impacted[i]:
+            self._freeze_impact(i)
+        self.episode_return[i] += self.rew[i]
+        self.episode_length[i] += 1
+
+    def _freeze_impact(self, i: int) -> None:
+        r = self.rows
+        self.stimulation_at_impact[i] = r.stimulation[i]
+        self.pre_impact[i] = pre_impact_variables(r.impact_diagnostics[i], r.impact_state[i],
+                                                  self.protocol)
 
     # ---- information ---------------------------------------------------------------------
     def elapsed(self, select: np.ndarray | slice) -> np.ndarray:
@@ -247,8 +269,7 @@ class CrashCore:
         r = self.rows
         info: dict[str, Any] = {}
         if stepped:
-            for name, value in zip(CRASH_TERMS, self.terms[i].tolist(), strict=True):
-                info[f"reward_{name}"] = value
+            info.update(zip(_REWARD_KEYS, self.terms[i].tolist(), strict=True))
         t0 = self.timing.t0
         t = t0 + r.step[i] * self.dt
         if r.done[i]:
@@ -268,8 +289,7 @@ class CrashCore:
             "stimulation": r.stimulation[i].copy(),
         })
         peaks = r.peaks[i].tolist() if impacted else [0.0] * N_PEAKS
-        for name, value in zip(PEAK_NAMES, peaks, strict=True):
-            info[f"peak_{name}"] = value
+        info.update(zip(_PEAK_KEYS, peaks, strict=True))
         info["unstable"] = bool(r.status[i] != 0)
         pre = self.pre_impact[i]
         if pre is not None:
@@ -578,7 +598,7 @@ class BrakeCrashEnv(gym.Env):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after the episode ended)")
         self._stim[0] = to_stimulation(action, self.core.raw_stimulation)
-        self.core.step_rows(self._rows, self._stim)
+        self.core.step_row(self._rows, self._stim)
         terminated = bool(self.core.rows.done[0])
         self._needs_reset = terminated
         if self.render_mode is not None:
