@@ -58,6 +58,7 @@ import pickle
 import platform
 import re
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -503,6 +504,16 @@ def _versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__}
 
 
+def _load_model(cls: Any, path: Path, **kwargs: Any) -> Any:
+    """``cls.load(path)`` on the CPU.  An off-policy model saved with n-step returns keeps them
+    in its replay buffer class and arguments; SB3 re-reads its ``n_steps`` too and warns that
+    it is ignored, which is true and harmless, so that one warning is silenced."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom "
+                                r"`replay_buffer_class` \(`NStepReplayBuffer`\)")
+        return cls.load(str(path), device="cpu", **kwargs)
+
+
 def _algo_class(algo: str) -> Any:
     from stable_baselines3 import PPO, SAC
 
@@ -615,8 +626,8 @@ def _run(out: Path, record: dict[str, Any], hp: Hyperparams, algo: str, env_id: 
         norm_path = _checkpoint_file(ckpt_dir, resume, "vecnormalize_", "pkl")
         if hp.normalize is not None:
             venv = VecNormalize.load(str(norm_path), venv)
-        model = cls.load(str(_checkpoint_file(ckpt_dir, resume, "", "zip")), env=venv,
-                         device="cpu", tensorboard_log=str(out / "tb"))
+        model = _load_model(cls, _checkpoint_file(ckpt_dir, resume, "", "zip"), env=venv,
+                            tensorboard_log=str(out / "tb"))
         buffer = _checkpoint_file(ckpt_dir, resume, "replay_buffer_", "pkl")
         if hasattr(model, "replay_buffer") and buffer.exists():
             model.load_replay_buffer(str(buffer))
@@ -732,7 +743,7 @@ def load_trained(run_dir: str | os.PathLike[str], which: str = "final") -> Train
     folder, name = (out, MODEL) if which == "final" else (out / BEST_DIR, BEST_MODEL)
     if not (folder / name).exists():
         raise TrainError(f"{out} has no {which} model ({folder / name})")
-    model = _algo_class(args["algo"]).load(str(folder / name), device="cpu")
+    model = _load_model(_algo_class(args["algo"]), folder / name)
     normalizer = None
     if (folder / VECNORMALIZE).exists():
         with open(folder / VECNORMALIZE, "rb") as fh:
