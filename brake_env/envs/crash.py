@@ -50,6 +50,7 @@ _REWARD_KEYS = tuple(f"reward_{name}" for name in CRASH_TERMS)
 _PEAK_KEYS = tuple(f"peak_{name}" for name in PEAK_NAMES)
 """Info keys of the reward terms and the crash peaks, in the order of their arrays."""
 
+
 def observation_table(params: ModelParams) -> list[tuple[str, str, float, float, float, float]]:
     """Rows (name, unit, offset, multiplier, low, high) of the raw observation (36 entries):
     obs = clip((raw - offset) x multiplier, low, high)."""
