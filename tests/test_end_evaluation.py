@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import brake_env  # noqa: F401  (registers the environments)
+from brake_env.envs import BrakeCrashVectorEnv
 from brake_env.params import ModelParams
 from brake_env.simulator.derivative import IQD
 
@@ -71,4 +72,33 @@ def test_reuse_with_other_delays(neural_delay):
     kept, _, evals_kept, _ = _episode(forget=False, neural_delay=neural_delay)
     fresh, _, evals_fresh, _ = _episode(forget=True, neural_delay=neural_delay)
     assert np.array_equal(kept, fresh)
+    assert evals_kept < evals_fresh
+
+
+@pytest.mark.parametrize("autoreset_mode", ["NextStep", "SameStep"])
+def test_vector_env_with_autoresets_on_two_threads_is_bit_identical(autoreset_mode):
+    """Rows on two threads, each through several autoresets (reset_row forgets the kept
+    evaluation): every step's results and row state compared as bytes."""
+    def run(forget):
+        env = BrakeCrashVectorEnv(num_envs=4, num_threads=2, autoreset_mode=autoreset_mode,
+                                  time_to_impact_range=(0.2, 0.4))
+        rows = env.core.rows
+        rng = np.random.default_rng(7)
+        obs, _ = env.reset(seed=7)
+        trace = [obs.tobytes()]
+        for _ in range(150):
+            if forget:
+                rows.end_evaluation.valid[:] = False
+            obs, reward, terminated, truncated, _ = env.step(
+                rng.uniform(-1, 1, (4, 6)).astype(np.float32))
+            r = env.core.rows
+            trace.append(b"".join(x.tobytes() for x in (
+                obs, reward, terminated, truncated, r.state, r.diagnostics, r.belt_state,
+                r.peaks, r.step_size, r.status)))
+        env.close()
+        return trace, env.core.rows.evaluations.sum()
+
+    kept, evals_kept = run(forget=False)
+    fresh, evals_fresh = run(forget=True)
+    assert kept == fresh
     assert evals_kept < evals_fresh

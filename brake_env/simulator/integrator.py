@@ -219,7 +219,8 @@ class EndEvaluation(NamedTuple):
     one with those 12 numbers recomputed, bit for bit (one evaluation with its Jacobian parts
     of the 10-19 of a 10 ms interval).  The stored key (state, acceleration, belt state) is
     compared with the new call's, so a reset, an impact (belts lock, the pulse starts) or a
-    belt history that moved falls back to a full evaluation.
+    belt history that moved falls back to a full evaluation.  The model is not part of the
+    key: a memory belongs to one model (an environment's rows keep theirs for their life).
 
     ``valid`` (1,) bool, or (0,) for no memory (:func:`no_end_evaluation`); key ``y``
     (N_STATE,), ``vehicle_accel`` (1,) m/s^2, ``belt_state`` (4,); the evaluation itself:
@@ -611,6 +612,8 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
         accel = vehicle_acceleration_at(t, schedule)
         if reuse:
             reuse = False
+            # Finite: the rest of the evaluation was checked when it was made, and callers
+            # pass finite stimulations (the environments refuse others).
             for i in range(N_MUSCLES):
                 _, rate, drate = activation_terms(u, y, i, mconst)
                 ydot[IACT + i] = rate
