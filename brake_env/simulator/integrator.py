@@ -268,7 +268,7 @@ def no_end_evaluation():
 
 @kernel
 def _end_evaluation_matches(memory, y, accel, belt_state):
-    if memory.valid.shape[0] == 0 or not memory.valid[0] or memory.vehicle_accel[0] != accel:
+    if not memory.valid[0] or memory.vehicle_accel[0] != accel:
         return False
     for k in range(N_STATE):
         if memory.y[k] != y[k]:
@@ -281,8 +281,6 @@ def _end_evaluation_matches(memory, y, accel, belt_state):
 
 @kernel
 def _keep_end_evaluation(memory, y, accel, belt_state):
-    if memory.valid.shape[0] == 0:
-        return
     for k in range(N_STATE):
         memory.y[k] = y[k]
     memory.vehicle_accel[0] = accel
@@ -590,8 +588,8 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
     damping = memory.damping
     diag_jac = memory.diag_jac
     remember = memory.valid.shape[0] > 0
-    reuse = act_dynamics and _end_evaluation_matches(memory, y, vehicle_acceleration_at(
-        t0, schedule), schedule.belt_state)
+    reuse = remember and act_dynamics and _end_evaluation_matches(
+        memory, y, vehicle_acceleration_at(t0, schedule), schedule.belt_state)
     if remember:
         memory.valid[0] = False
     u = np.empty(N_MUSCLES)
