@@ -332,16 +332,26 @@ def peak_time_table(trials: pd.DataFrame,
     the fraction within 60 ms (the publication's), within the pulse (t <= ``pulse_duration``),
     after it, and on the last 0.5 ms of the window (peak possibly cut off by the end of the
     simulation).  One row per peak of :data:`PEAK_VARIABLES`, then per kinematic peak that the
-    study recorded.  ``pulse_duration`` None leaves the pulse columns empty."""
+    study recorded.  ``pulse_duration`` None leaves the pulse columns empty.
+
+    A force that stays 0 over the whole window (a heel that never touches the floor, a trunk
+    that never meets the thighs) has no peak: its recorded time is the start of the window.
+    Those trials are counted in ``n_unloaded`` and left out of every time statistic, which
+    would otherwise count them as peaks at impact, within 60 ms."""
     data = crashed_trials(trials)
     rows = []
-    names = [(name, label) for name, label, _ in PEAK_VARIABLES]
-    names += [(v.column, v.label) for v in KINEMATIC_VARIABLES if f"t_{v.column}" in data]
-    for name, label in names:
+    names = [(name, label, unit in ("N", "kN")) for name, label, unit in PEAK_VARIABLES]
+    names += [(v.column, v.label, v.unit in ("N", "kN")) for v in KINEMATIC_VARIABLES
+              if f"t_{v.column}" in data]
+    for name, label, is_load in names:
         t = data[f"t_{name}"].to_numpy(dtype=float)
-        t = t[np.isfinite(t)]
+        finite = np.isfinite(t)
+        unloaded = np.zeros_like(finite)
+        if is_load and name in data:
+            unloaded = finite & ~(data[name].to_numpy(dtype=float) > 0.0)
+        t = t[finite & ~unloaded]
         row: dict[str, Any] = {"variable": name, "description": label, "n": len(t),
-                               "pulse_s": pulse_duration}
+                               "n_unloaded": int(unloaded.sum()), "pulse_s": pulse_duration}
         if len(t):
             q1, med, q3 = np.percentile(t, [25, 50, 75])
             row.update(median_s=med, q1_s=q1, q3_s=q3, within_60ms=float(np.mean(
@@ -352,8 +362,8 @@ def peak_time_table(trials: pd.DataFrame,
             if window is not None:
                 row["at_window_end"] = float(np.mean(t >= window - 5e-4))
         rows.append(row)
-    cols = ["variable", "description", "n", "median_s", "q1_s", "q3_s", "within_60ms",
-            "pulse_s", "within_pulse", "after_pulse", "at_window_end"]
+    cols = ["variable", "description", "n", "n_unloaded", "median_s", "q1_s", "q3_s",
+            "within_60ms", "pulse_s", "within_pulse", "after_pulse", "at_window_end"]
     return pd.DataFrame(rows).reindex(columns=cols)
 
 
@@ -839,14 +849,15 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
     out.append("## When the peaks occur\n")
     rows = []
     for r in times.itertuples():
-        rows.append([r.description, _fmt(1e3 * r.median_s, 3), _fmt(1e3 * r.q1_s, 3),
-                     _fmt(1e3 * r.q3_s, 3), _pct(r.within_60ms), _pct(r.after_pulse),
-                     _pct(r.at_window_end)])
-    out.append(_md(["peak", "median (ms)", "Q1 (ms)", "Q3 (ms)", "within 60 ms",
+        rows.append([r.description, str(int(r.n_unloaded)), _fmt(1e3 * r.median_s, 3),
+                     _fmt(1e3 * r.q1_s, 3), _fmt(1e3 * r.q3_s, 3), _pct(r.within_60ms),
+                     _pct(r.after_pulse), _pct(r.at_window_end)])
+    out.append(_md(["peak", "never loaded", "median (ms)", "Q1 (ms)", "Q3 (ms)", "within 60 ms",
                     "after the pulse", "at the window end"], rows) + "\n")
     notes = ["The publication's peaks occurred within 60 ms of impact. Peaks on the last 0.5 ms "
-             "of the crash window may have been cut off by the end of the simulation. Table: "
-             "[tables/peak_times.csv](tables/peak_times.csv)."]
+             "of the crash window may have been cut off by the end of the simulation. A force "
+             "that stays 0 through the crash (never loaded) has no peak time and is left out "
+             "of the time columns. Table: [tables/peak_times.csv](tables/peak_times.csv)."]
     late = times.set_index("variable")["after_pulse"]
     late_forces = [f for f in OUTPUTS if f in late and math.isfinite(late[f]) and late[f] > 0.5]
     if late_forces:
@@ -936,7 +947,8 @@ def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
                         "target", "verdict"], rows) + "\n")
 
     times = tables["peak_times"]
-    n_crash = int(times["n"].max()) if len(times) and times["n"].notna().any() else 0
+    counted = times["n"] + times["n_unloaded"]
+    n_crash = int(counted.max()) if len(times) and counted.notna().any() else 0
     pulse_ms = 1e3 * pulse_duration
     pulse_note = "" if pulse_recorded else " (not in study.json: 100 ms assumed)"
     out.append(f"### Peak times (crashed, stable trials, n = {n_crash}; pulse "
@@ -945,16 +957,20 @@ def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
     for r in times.to_dict("records"):
         if not math.isfinite(float(r["n"])) or not r["n"]:
             missing_text = NOT_RECORDED if not math.isfinite(float(r["n"])) else "no trials"
-            rows.append([str(r["variable"]), missing_text, "–", "–", "–", "–"])
+            rows.append([str(r["variable"]), missing_text, "–", "–", "–", "–", "–"])
             missing.append(f"{r['variable']} peak time")
             continue
-        rows.append([str(r["variable"]), _fmt(1e3 * r["median_s"], 3), _pct(r["within_60ms"]),
+        rows.append([str(r["variable"]), str(int(r["n_unloaded"])),
+                     _fmt(1e3 * r["median_s"], 3), _pct(r["within_60ms"]),
                      _pct(r["within_pulse"]), _pct(r["after_pulse"]),
                      _verdict(r["meets_publication"])])
         verdicts.append((f"{r['variable']} peak within 60 ms", r["meets_publication"]))
-    out.append(_md(["peak", "median (ms)", "within 60 ms (publication)",
-                    f"within the pulse (0-{pulse_ms:g} ms)", "after the pulse",
-                    f"verdict (>= {100 * PASS_FRACTION:.0f} % within 60 ms)"], rows) + "\n")
+    out.append(_md(["peak", "never loaded (no peak)", "median (ms)",
+                    "within 60 ms (publication)", f"within the pulse (0-{pulse_ms:g} ms)",
+                    "after the pulse", f"verdict (>= {100 * PASS_FRACTION:.0f} % within 60 ms)"],
+                   rows) + "\n")
+    out.append("Fractions are of the trials in which the force was nonzero at some time of the "
+               "crash window; a force that stays 0 has no peak time.\n")
     reb = tables["rebound"]
     parts = [f"{r.variable} {_pct(r.fraction)} ({r.count} of {r.n})" for r in reb.itertuples()]
     out.append("**Rebound check**: fraction of the crashed trials whose F_CF or F_AJ peak "

@@ -361,3 +361,30 @@ def test_fidelity_section_of_an_old_study(tmp_path):
     assert saved["pulse_duration_recorded"] is False
     assert all(r["recorded"] is False for r in saved["kinematic_checks"])
     assert all(r["passed"] is None for r in saved["kinematic_checks"])
+
+
+def test_a_force_that_is_never_loaded_has_no_peak_time():
+    """A heel that never touches the floor in the crash has F_RF 0 and the peak tracker's time
+    of the window start: not a peak at impact, within 60 ms.  Those trials are counted as
+    never loaded and left out of every time statistic (the 10,000-set study has F_RF 0 in
+    over 75 % of its crashes, so counting them put F_RF "within 60 ms" in 92 % of them)."""
+    trials = _synthetic_trials()
+    never = np.r_[[True] * 3, [False] * (ACCEPTED - 3), [False, False]]
+    trials.loc[never, "F_RF"] = 0.0
+    trials.loc[never, "t_F_RF"] = 0.0
+    trials.loc[never, "trunk_thigh_force"] = 0.0
+    trials.loc[never, "t_trunk_thigh_force"] = 0.0
+    times = peak_time_table(trials).set_index("variable")
+    assert times.loc["F_RF", "n_unloaded"] == 3
+    assert times.loc["F_RF", "n"] == ACCEPTED - 3
+    # The remaining times 0.06, 0.07, 0.10, 0.11, 0.14: one within 60 ms, three in the pulse.
+    assert times.loc["F_RF", "within_60ms"] == pytest.approx(1 / 5)
+    assert times.loc["F_RF", "within_pulse"] == pytest.approx(3 / 5)
+    assert times.loc["F_RF", "median_s"] == pytest.approx(0.10)
+    assert times.loc["trunk_thigh_force", "n_unloaded"] == 3
+    # Angles and excursions have no "unloaded" state: every trial counts.
+    assert times.loc["peak_dorsiflexion", "n_unloaded"] == 0
+    assert times.loc["torso_pitch", "n"] == ACCEPTED
+    assert times.loc["F_CF", "n_unloaded"] == 0
+    assert fidelity_tables(trials)["peak_times"].set_index("variable").loc[
+        "F_RF", "within_60ms"] == pytest.approx(1 / 5)
