@@ -11,6 +11,7 @@ works under any backend and leaves no global state::
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from typing import Any
 
@@ -63,6 +64,9 @@ RISK_MAP_HD = (0.0, 0.25)
 RISK_MAP_KA = (-50.0, -76.0, -100.0)
 KA_BAND_DEG = 10.0
 """Trials within this many degrees of a map's knee angle are overlaid on it."""
+
+TITLE_WIDTH = 44
+"""Characters per line of a kinematics panel's title (longer labels wrap)."""
 
 
 def _usable(trials: pd.DataFrame) -> pd.DataFrame:
@@ -277,8 +281,8 @@ def kinematics_figure(trials: pd.DataFrame, variables: Sequence[Any],
     for var in variables:
         if var.column in data:
             v = data[var.column].to_numpy(dtype=float) * var.scale
-            panels.append((f"{var.label} ({var.unit})", v[np.isfinite(v)], var.check,
-                           var.band))
+            panels.append((textwrap.fill(f"{var.label} ({var.unit})", TITLE_WIDTH),
+                           v[np.isfinite(v)], var.check, var.band))
     if achilles_range_n is not None and "achilles_force" in trials:
         acc = trials.loc[trials["accepted"].eq(True), "achilles_force"].to_numpy(dtype=float)
         lo, hi = achilles_range_n

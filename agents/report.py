@@ -171,6 +171,12 @@ KINEMATIC_VARIABLES = (
         "seat_penetration", "deepest penetration of a thigh or back element into the seat",
         "mm", 1e3, "the cushions bottom out beyond their 20 mm travel", None,
         (-math.inf, 25.0), "<= 25 mm"),
+    KinematicVariable(
+        "knee_panel_depth", "knee front beyond the instrument-panel line", "mm", 1e3,
+        "drivers' knees sit about 200 mm from the knee bolster (Atkinson et al. 2009, "
+        "restraints.md section 6); the publication has no panel (nor do the defaults: "
+        "contacts.knee_bolster), so a knee beyond its line would have struck it",
+        None, (-math.inf, 0.0), "<= 0 mm (negative: clearance)"),
 )
 """The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6."""
 

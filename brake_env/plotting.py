@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from brake_env.injury import DORSIFLEXION_INJURY_DEG
 from brake_env.model.body import N_COORDS, segment_points
 from brake_env.model.cabin import (
+    KNEE_BOLSTER,
     SURF_AX,
     SURF_AY,
     SURF_FRONT_FACE_DEPTH,
@@ -69,14 +70,19 @@ def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE
                label: bool = True) -> list:
     """Draw the floorpan, toepan, seat pan, seat back and the optional restraints that are on
     (knee bolster, steering wheel) as thick grey lines and the belt anchors as markers; returns
-    the artists."""
+    the artists.  A knee bolster that is off is still drawn, thin and dashed, as the line of the
+    instrument panel that the crash output ``knee_panel_depth`` measures the knees against."""
     params = params or ModelParams()
     artists = []
     for k, row in enumerate(surface_table(params)):
-        if not surface_enabled(params, k):
-            continue
         ax0, ay0 = row[SURF_AX], row[SURF_AY]
         bx, by = ax0 + row[SURF_TX] * row[SURF_LENGTH], ay0 + row[SURF_TY] * row[SURF_LENGTH]
+        if not surface_enabled(params, k):
+            if k == KNEE_BOLSTER:
+                artists += ax.plot([ax0, bx], [ay0, by], color=color, lw=1.5, linestyle="--",
+                                   zorder=1, label="instrument panel (no contact)"
+                                   if label else None)
+            continue
         artists += ax.plot([ax0, bx], [ay0, by], color=color, lw=6, solid_capstyle="round",
                            zorder=1, label="cabin" if (label and k == 0) else None)
         if row[SURF_FRONT_FACE_DEPTH] > 0.0 and row[SURF_NY] > 0.0:

@@ -25,6 +25,7 @@ from brake_env.simulator.derivative import (
     D_F_RF,
     D_JOINT_X,
     D_JOINT_Y,
+    D_KNEE_PANEL,
     D_LAP,
     D_MUSCLE,
     D_PENETRATION,
@@ -499,6 +500,23 @@ def hat_point(state: np.ndarray, local: tuple[float, float]) -> tuple[np.ndarray
     return state[:, 0:2] + r, vel
 
 
+def knee_panel_depth_by_hand(state: np.ndarray, params: ModelParams) -> np.ndarray:
+    """Depth (n,) of the deeper knee front beyond the knee bolster's line (m, negative in front
+    of it), from SPEC section 0's kinematics: the thigh hangs from the hip at the absolute angle
+    q2 + q_hip, counter-clockwise from straight down, and the knee front lies
+    ``knee_point_offset`` beyond the knee joint on the thigh axis."""
+    (ax, ay), (bx, by) = params.cabin.knee_bolster
+    length = math.hypot(bx - ax, by - ay)
+    normal = np.array([-(by - ay), bx - ax]) / length   # left of lower -> upper: the cabin side
+    reach = params.body.thigh.length + params.contacts.knee_point_offset
+    depths = []
+    for hip_coordinate in (3, 6):
+        phi = state[:, 2] + state[:, hip_coordinate]
+        knee = state[:, 0:2] + reach * np.column_stack([np.sin(phi), -np.cos(phi)])
+        depths.append(-((knee - [ax, ay]) @ normal))
+    return np.maximum(*depths)
+
+
 def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: ModelParams,
                              prior_stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
@@ -623,7 +641,8 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
                 forces, -np.degrees(state[:, 2]), state[:, 0] - impact[0, 0],
                 chest - chest_at_impact, restraints,
                 diag[:, D_PENETRATION],       # deepest elements, checked by test_seated/contacts
-                diag[:, D_SEAT_PENETRATION]])
+                diag[:, D_SEAT_PENETRATION], knee_panel_depth_by_hand(state, params)])
+            np.testing.assert_allclose(by_hand[:, -1], diag[:, D_KNEE_PANEL], rtol=0, atol=1e-12)
             assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))
@@ -640,7 +659,9 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
     forces = [0, 1, 2, 3, 8, 9, 10]            # F_RF, F_AT, F_CF, F_AJ, belts, trunk-thigh
     np.testing.assert_allclose(final[forces], recorded_max[forces], rtol=0.02)
     np.testing.assert_allclose(final[[4, 5]], recorded_max[[4, 5]], atol=0.2)        # deg
-    np.testing.assert_allclose(final[[6, 7, 11]], recorded_max[[6, 7, 11]], atol=1e-3)  # m
+    np.testing.assert_allclose(final[[6, 7, 11, 13]], recorded_max[[6, 7, 11, 13]],
+                               atol=1e-3)                                            # m
+    assert -0.25 < final[13] < -0.05          # a braced driver's knees stay clear of the panel
     assert final[2] > 1000.0 and final[3] > 1000.0
     assert final[8] > 1000.0 and final[9] > 1000.0       # the belts hold the torso
     for name in PEAK_NAMES:

@@ -31,6 +31,32 @@ def _first_difference(a, b, path="") -> str | None:
     return None if a == b else f"{path}: {a!r} != {b!r}"
 
 
+ADDED_OUTPUTS = ("knee_panel_depth",)
+"""Crash outputs added after a golden file was recorded: new info and summary entries, which
+leave every recorded entry unchanged (:func:`_without_added_outputs`)."""
+
+
+def _without_added_outputs(value):
+    """``value`` without the info and summary entries of :data:`ADDED_OUTPUTS` (``NAME``,
+    ``t_NAME``, ``peak_NAME``, and a vector env's ``_``-prefixed masks of them)."""
+    added = {f"{prefix}{name}" for name in ADDED_OUTPUTS for prefix in ("", "t_", "peak_")}
+    if isinstance(value, dict):
+        return {k: _without_added_outputs(v) for k, v in value.items()
+                if k.removeprefix("_") not in added}
+    if isinstance(value, list):
+        return [_without_added_outputs(v) for v in value]
+    return value
+
+
+def test_added_outputs_are_in_the_rollouts():
+    """:func:`_without_added_outputs` removes something: the new outputs are really there, so the
+    comparison with an older record below is not vacuous about them."""
+    now = json.loads(json.dumps(rollouts()))
+    info = now["crash_single"][0][0]["info"]
+    assert f"peak_{ADDED_OUTPUTS[0]}" in info
+    assert f"peak_{ADDED_OUTPUTS[0]}" not in _without_added_outputs(info)
+
+
 def test_rollouts_match_the_recorded_golden_file_bitwise():
     with gzip.open(GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
@@ -49,10 +75,11 @@ the integrator's accuracy."""
 def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
     """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit, except for
     the stimulation switch inside a step (:data:`SWITCH_FIXED`), which moves only within the
-    integrator's accuracy: every episode summary value within 0.1 %, peak times within 0.5 ms."""
+    integrator's accuracy: every episode summary value within 0.1 %, peak times within 0.5 ms.
+    The record predates :data:`ADDED_OUTPUTS`, which are left out of the comparison."""
     with gzip.open(ROS2_GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
-    now = json.loads(json.dumps(rollouts(ROS2_INTEGRATOR)))
+    now = _without_added_outputs(json.loads(json.dumps(rollouts(ROS2_INTEGRATOR))))
     fixed_now, fixed_golden = now.pop(SWITCH_FIXED), golden.pop(SWITCH_FIXED)
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
     assert _first_difference(fixed_now, fixed_golden) is not None

@@ -228,6 +228,8 @@ def _synthetic_trials() -> pd.DataFrame:
         "max_penetration": [0.001] * 7 + [0.024],
         # <= 25 mm: 7 of 8 -> 87.5 %, fails
         "seat_penetration": [0.001] * 7 + [0.026],
+        # <= 0 (in front of the panel), the end included: 8 of 8, passes
+        "knee_panel_depth": [-0.2] * 7 + [0.0],
     }
     for name, values in kin.items():
         cols[name] = np.r_[values, nan2]
@@ -289,13 +291,14 @@ def test_fidelity_tables_by_hand():
 
     checks = tables["kinematic_checks"].set_index("variable")
     assert list(checks.index) == ["torso_pitch", "hip_excursion", "shoulder_belt_force",
-                                  "max_penetration", "seat_penetration"]
-    assert list(checks["n"]) == [ACCEPTED] * 5
+                                  "max_penetration", "seat_penetration", "knee_panel_depth"]
+    assert list(checks["n"]) == [ACCEPTED] * 6
     for name, fraction, passed in (("torso_pitch", 6 / 8, False),
                                    ("hip_excursion", 7 / 8, False),
                                    ("shoulder_belt_force", 1.0, True),
                                    ("max_penetration", 1.0, True),
-                                   ("seat_penetration", 7 / 8, False)):
+                                   ("seat_penetration", 7 / 8, False),
+                                   ("knee_panel_depth", 1.0, True)):
         assert checks.loc[name, "fraction"] == pytest.approx(fraction), name
         assert _flag(checks.loc[name, "passed"]) is passed, name
 

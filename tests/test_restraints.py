@@ -217,6 +217,38 @@ def test_optional_restraints_sit_where_their_sources_put_them():
     assert _gap_to(params, params.cabin.steering_wheel, chest) == pytest.approx(0.27, abs=0.02)
 
 
+def test_knee_panel_depth_measures_the_knees_against_the_instrument_panel():
+    """The ``knee_panel_depth`` diagnostic is minus the gap of the deeper knee front to the knee
+    bolster's line (here from the body's joint positions), with the bolster contact on or off.
+    In a crash the publication's cabin (no panel, the default) lets a hip-extensor "plank"
+    posture drive its knees far through the panel's line; with the bolster on, the knee stops
+    on it within the bolster's crush."""
+    from brake_env.model.body import segment_points
+    from brake_env.simulator.derivative import D_KNEE_PANEL, evaluate
+    from brake_env.simulator.seated import seated_state
+
+    for params in (ModelParams(), ModelParams().replace(contacts={"knee_bolster": True})):
+        y = seated_state(params)
+        pts = segment_points(y[:9], params)
+        gaps = []
+        for side in ("r", "l"):
+            thigh = pts[f"knee_{side}"] - pts["hip"]
+            front = (pts[f"knee_{side}"]
+                     + params.contacts.knee_point_offset * thigh / np.linalg.norm(thigh))
+            gaps.append(_gap_to(params, params.cabin.knee_bolster, front))
+        diag = evaluate(y, np.zeros(6), params)[1]
+        assert diag[D_KNEE_PANEL] == pytest.approx(-min(gaps), abs=1e-12)
+        assert -0.22 < diag[D_KNEE_PANEL] < -0.15
+
+    plank = [0.984, 0.898, 0.055, 0.098, 0.719, 0.450]
+    through = simulate_trial(plank).peaks["knee_panel_depth"]
+    stopped = simulate_trial(plank, params=ModelParams().replace(
+        contacts={"knee_bolster": True})).peaks["knee_panel_depth"]
+    assert through > 0.2
+    assert stopped < 0.1 and stopped < through / 3
+    assert simulate_trial([0.5] * 6).peaks["knee_panel_depth"] < -0.05
+
+
 def test_airbag_holds_the_torso_that_a_load_limiter_lets_go():
     """A 4 kN shoulder-belt limiter alone lets the torso pitch and the chest travel further;
     the airbag takes over (restraints.md section 5): less pitch and chest excursion, the

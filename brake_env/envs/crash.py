@@ -494,7 +494,9 @@ class BrakeCrashEnv(gym.Env):
     Every step: reward terms, `time`, `time_to_impact`, `impacted`, `pedal_force`,
     `heel_distance`, `hat_com_height`, `vehicle_acceleration`, `target_pedal_force`, the applied
     `stimulation`, running peaks `peak_F_RF`, `peak_F_AT`, `peak_F_CF`, `peak_F_AJ`,
-    `peak_dorsiflexion` (0 before impact), `unstable`; after impact the frozen pre-impact
+    `peak_dorsiflexion` and of the kinematic checks (`peak_torso_pitch`, ...,
+    `peak_knee_panel_depth`: every name of `brake_env.simulator.integrator.PEAK_NAMES`; 0
+    before impact), `unstable`; after impact the frozen pre-impact
     variables `pre_impact_pedal_force`, `..._heel_distance`, `..._hip_angle`, `..._knee_angle`,
     `..._ankle_angle` (deg, clinical), `..._hat_com_height`, `..._accepted`,
     `..._rejection_reasons`.  On the final step `info["summary"]`: the fields of

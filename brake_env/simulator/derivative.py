@@ -33,6 +33,7 @@ from brake_env.model.body import (
     segment_table,
 )
 from brake_env.model.cabin import (
+    KNEE_BOLSTER,
     SEAT_BACK,
     SEAT_PAN,
     SURF_NX,
@@ -104,7 +105,8 @@ SC_TT_START = 12
 SC_TT_END = 13
 SC_TT_STOP_DEPTH = 14
 SC_TT_STOP_STIFFNESS = 15
-SC_COUNT = 16
+SC_KNEE_REACH = 16
+SC_COUNT = 17
 
 BELT_LAP = 0
 BELT_SHOULDER = 1
@@ -154,7 +156,8 @@ D_CHEST_X = 38
 D_LAP_STRETCH = 39
 D_SHOULDER_STRETCH = 40
 D_SEAT_PENETRATION = 41
-N_DIAG = 42
+D_KNEE_PANEL = 42
+N_DIAG = 43
 
 DIAG_NAMES = (
     "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
@@ -167,13 +170,16 @@ DIAG_NAMES = (
     "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
     "activation_vasti", "activation_gastrocnemius", "activation_soleus",
     "trunk_thigh_force", "max_penetration", "trunk_thigh_penetration", "hip_x", "chest_x",
-    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration",
+    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration", "knee_panel_depth",
 )
 """Names (and units by convention: N, m, m/s^2) of the diagnostics vector.  ``max_penetration``
 is the deepest penetration (m) of any contact element into a cabin surface it touches,
 ``chest_x`` the x of the shoulder belt's body point (m), ``*_belt_stretch`` the belt's
 length beyond its rest length (m, negative while slack, 0 while unlocked),
-``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back)."""
+``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back),
+``knee_panel_depth`` how far (m) the front of the deeper knee lies beyond the line of the
+knee bolster (the lower instrument panel, ``cabin.knee_bolster``), negative while it is in
+front of it; measured whether the bolster contact is on or not."""
 
 
 class CompiledModel(NamedTuple):
@@ -210,6 +216,7 @@ def compile_model(params: ModelParams) -> CompiledModel:
     sc[SC_TT_START], sc[SC_TT_END] = c.trunk_thigh_range
     sc[SC_TT_STOP_DEPTH] = c.trunk_thigh_stop_depth
     sc[SC_TT_STOP_STIFFNESS] = c.trunk_thigh_stop_stiffness
+    sc[SC_KNEE_REACH] = 1.0 + c.knee_point_offset / b.thigh.length
     belt_table = np.zeros((2, BELT_COLUMNS))
     belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
                             belts.lap_stiffness, belts.damping_ratio, belts.unloading_ratio,
@@ -456,11 +463,25 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
     diag[D_HAT_HEIGHT] = (origin[SEG_HAT, 1] + sin_phi[SEG_HAT] * hat[SEG_CX]
                           + cos_phi[SEG_HAT] * hat[SEG_CY] - sc[SC_BIGHT_Y])
     diag[D_ACCEL] = vehicle_accel
+    diag[D_KNEE_PANEL] = max(_knee_panel_depth(origin, SEG_THIGH_R, sc, surfaces),
+                             _knee_panel_depth(origin, SEG_THIGH_L, sc, surfaces))
 
     for k in range(N_STATE):
         if not np.isfinite(ydot[k]):
             return False
     return True
+
+
+@inline_kernel
+def _knee_panel_depth(origin, thigh, sc, surfaces):
+    """Depth (m) of the front of a knee (``contacts.knee_point_offset`` beyond the knee joint on
+    the thigh axis) beyond the knee bolster's line.  The publication's cabin has no instrument
+    panel, so with the bolster contact off this says where a knee would have passed through
+    one.  The segment after each thigh is its shank, whose origin is the knee joint."""
+    reach = sc[SC_KNEE_REACH]
+    px = origin[thigh, 0] + reach * (origin[thigh + 1, 0] - origin[thigh, 0])
+    py = origin[thigh, 1] + reach * (origin[thigh + 1, 1] - origin[thigh, 1])
+    return surface_depth(px, py, surfaces, KNEE_BOLSTER)
 
 
 TRUNK_STOP_WIDTH = 0.02

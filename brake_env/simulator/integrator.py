@@ -59,6 +59,7 @@ from brake_env.simulator.derivative import (
     D_F_CF,
     D_F_RF,
     D_HIP_X,
+    D_KNEE_PANEL,
     D_LAP,
     D_LAP_STRETCH,
     D_PENETRATION,
@@ -140,16 +141,18 @@ PK_SHOULDER_BELT = 9
 PK_TRUNK_THIGH = 10
 PK_PENETRATION = 11
 PK_SEAT_PENETRATION = 12
-N_PEAKS = 13
+PK_KNEE_PANEL = 13
+N_PEAKS = 14
 PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "torso_pitch",
               "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
-              "trunk_thigh_force", "max_penetration", "seat_penetration")
+              "trunk_thigh_force", "max_penetration", "seat_penetration", "knee_panel_depth")
 """Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
 (deg), the kinematic checks (torso pitch forward of vertical, deg; forward excursion of the hip
 joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh forces, N;
-deepest penetration of any contact element into a cabin surface, and of a seat element, m)."""
+deepest penetration of any contact element into a cabin surface, and of a seat element, m;
+depth of the front of a knee beyond the instrument panel's line, m, negative: clearance)."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
-              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION)
+              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, D_KNEE_PANEL)
 """Diagnostic of each peak (-1: from the state, dorsiflexion and torso pitch)."""
 
 CORNER_TOLERANCE = 1e-9
