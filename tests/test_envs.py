@@ -25,7 +25,6 @@ from brake_env.simulator.derivative import (
     D_F_RF,
     D_JOINT_X,
     D_JOINT_Y,
-    D_KNEE_PANEL,
     D_LAP,
     D_MUSCLE,
     D_PENETRATION,
@@ -642,7 +641,6 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
                 chest - chest_at_impact, restraints,
                 diag[:, D_PENETRATION],       # deepest elements, checked by test_seated/contacts
                 diag[:, D_SEAT_PENETRATION], knee_panel_depth_by_hand(state, params)])
-            np.testing.assert_allclose(by_hand[:, -1], diag[:, D_KNEE_PANEL], rtol=0, atol=1e-12)
             assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))

@@ -218,13 +218,13 @@ def test_optional_restraints_sit_where_their_sources_put_them():
 
 
 def test_knee_panel_depth_measures_the_knees_against_the_instrument_panel():
-    """The ``knee_panel_depth`` diagnostic is minus the gap of the deeper knee front to the knee
+    """The ``knee_panel_depth`` peak is minus the gap of the deeper knee front to the knee
     bolster's line (here from the body's joint positions), with the bolster contact on or off.
     In a crash the publication's cabin (no panel, the default) lets a hip-extensor "plank"
     posture drive its knees far through the panel's line; with the bolster on, the knee stops
     on it within the bolster's crush."""
     from brake_env.model.body import segment_points
-    from brake_env.simulator.derivative import D_KNEE_PANEL, evaluate
+    from brake_env.simulator.derivative import compile_model, knee_panel_depth
     from brake_env.simulator.seated import seated_state
 
     for params in (ModelParams(), ModelParams().replace(contacts={"knee_bolster": True})):
@@ -236,9 +236,10 @@ def test_knee_panel_depth_measures_the_knees_against_the_instrument_panel():
             front = (pts[f"knee_{side}"]
                      + params.contacts.knee_point_offset * thigh / np.linalg.norm(thigh))
             gaps.append(_gap_to(params, params.cabin.knee_bolster, front))
-        diag = evaluate(y, np.zeros(6), params)[1]
-        assert diag[D_KNEE_PANEL] == pytest.approx(-min(gaps), abs=1e-12)
-        assert -0.22 < diag[D_KNEE_PANEL] < -0.15
+        model = compile_model(params)
+        depth = knee_panel_depth(y, model.scalars, model.surfaces)
+        assert depth == pytest.approx(-min(gaps), abs=1e-12)
+        assert -0.22 < depth < -0.15
 
     plank = [0.984, 0.898, 0.055, 0.098, 0.719, 0.450]
     through = simulate_trial(plank).peaks["knee_panel_depth"]

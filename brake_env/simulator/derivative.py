@@ -156,8 +156,7 @@ D_CHEST_X = 38
 D_LAP_STRETCH = 39
 D_SHOULDER_STRETCH = 40
 D_SEAT_PENETRATION = 41
-D_KNEE_PANEL = 42
-N_DIAG = 43
+N_DIAG = 42
 
 DIAG_NAMES = (
     "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
@@ -170,16 +169,13 @@ DIAG_NAMES = (
     "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
     "activation_vasti", "activation_gastrocnemius", "activation_soleus",
     "trunk_thigh_force", "max_penetration", "trunk_thigh_penetration", "hip_x", "chest_x",
-    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration", "knee_panel_depth",
+    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration",
 )
 """Names (and units by convention: N, m, m/s^2) of the diagnostics vector.  ``max_penetration``
 is the deepest penetration (m) of any contact element into a cabin surface it touches,
 ``chest_x`` the x of the shoulder belt's body point (m), ``*_belt_stretch`` the belt's
 length beyond its rest length (m, negative while slack, 0 while unlocked),
-``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back),
-``knee_panel_depth`` how far (m) the front of the deeper knee lies beyond the line of the
-knee bolster (the lower instrument panel, ``cabin.knee_bolster``), negative while it is in
-front of it; measured whether the bolster contact is on or not."""
+``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back)."""
 
 
 class CompiledModel(NamedTuple):
@@ -216,7 +212,7 @@ def compile_model(params: ModelParams) -> CompiledModel:
     sc[SC_TT_START], sc[SC_TT_END] = c.trunk_thigh_range
     sc[SC_TT_STOP_DEPTH] = c.trunk_thigh_stop_depth
     sc[SC_TT_STOP_STIFFNESS] = c.trunk_thigh_stop_stiffness
-    sc[SC_KNEE_REACH] = 1.0 + c.knee_point_offset / b.thigh.length
+    sc[SC_KNEE_REACH] = b.thigh.length + c.knee_point_offset
     belt_table = np.zeros((2, BELT_COLUMNS))
     belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
                             belts.lap_stiffness, belts.damping_ratio, belts.unloading_ratio,
@@ -463,8 +459,6 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
     diag[D_HAT_HEIGHT] = (origin[SEG_HAT, 1] + sin_phi[SEG_HAT] * hat[SEG_CX]
                           + cos_phi[SEG_HAT] * hat[SEG_CY] - sc[SC_BIGHT_Y])
     diag[D_ACCEL] = vehicle_accel
-    diag[D_KNEE_PANEL] = max(_knee_panel_depth(origin, SEG_THIGH_R, sc, surfaces),
-                             _knee_panel_depth(origin, SEG_THIGH_L, sc, surfaces))
 
     for k in range(N_STATE):
         if not np.isfinite(ydot[k]):
@@ -472,16 +466,23 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
     return True
 
 
-@inline_kernel
-def _knee_panel_depth(origin, thigh, sc, surfaces):
-    """Depth (m) of the front of a knee (``contacts.knee_point_offset`` beyond the knee joint on
-    the thigh axis) beyond the knee bolster's line.  The publication's cabin has no instrument
-    panel, so with the bolster contact off this says where a knee would have passed through
-    one.  The segment after each thigh is its shank, whose origin is the knee joint."""
+@kernel
+def knee_panel_depth(y, sc, surfaces):
+    """Depth (m) of the front of the deeper knee beyond the knee bolster's line (the lower
+    instrument panel, ``cabin.knee_bolster``; negative: in front of it) in state y, whether the
+    bolster contact is on or not: the publication's cabin has no panel, so with the contact off
+    this says where a knee would have passed through one.  The knee front lies
+    ``contacts.knee_point_offset`` beyond the knee joint on the thigh axis, and each thigh
+    hangs from the hip at its absolute angle q2 + q_hip (SPEC section 0).  A crash peak only,
+    from the state: the state derivative does not need it."""
     reach = sc[SC_KNEE_REACH]
-    px = origin[thigh, 0] + reach * (origin[thigh + 1, 0] - origin[thigh, 0])
-    py = origin[thigh, 1] + reach * (origin[thigh + 1, 1] - origin[thigh, 1])
-    return surface_depth(px, py, surfaces, KNEE_BOLSTER)
+    deepest = -np.inf
+    for hip in (3, 6):
+        phi = y[2] + y[hip]
+        depth = surface_depth(y[0] + reach * np.sin(phi), y[1] - reach * np.cos(phi), surfaces,
+                              KNEE_BOLSTER)
+        deepest = max(deepest, depth)
+    return deepest
 
 
 TRUNK_STOP_WIDTH = 0.02

@@ -59,7 +59,6 @@ from brake_env.simulator.derivative import (
     D_F_CF,
     D_F_RF,
     D_HIP_X,
-    D_KNEE_PANEL,
     D_LAP,
     D_LAP_STRETCH,
     D_PENETRATION,
@@ -78,6 +77,7 @@ from brake_env.simulator.derivative import (
     N_MUSCLES,
     N_STATE,
     activation_terms,
+    knee_panel_depth,
     make_workspace,
     state_derivative,
 )
@@ -152,8 +152,8 @@ joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh
 deepest penetration of any contact element into a cabin surface, and of a seat element, m;
 depth of the front of a knee beyond the instrument panel's line, m, negative: clearance)."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
-              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, D_KNEE_PANEL)
-"""Diagnostic of each peak (-1: from the state, dorsiflexion and torso pitch)."""
+              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1)
+"""Diagnostic of each peak (-1: from the state, dorsiflexion, torso pitch and the knees)."""
 
 CORNER_TOLERANCE = 1e-9
 """Relative overshoot of a step past a schedule corner that still lands on the corner (and
@@ -419,7 +419,7 @@ def _solve_stage(r, gh, M, jac, muscles, chol, rhs_v, kv, k, act_dynamics):
 
 
 @kernel
-def _observe(t, y, diag, tracker):
+def _observe(t, y, diag, tracker, model):
     if not tracker.track:
         return
     peaks = tracker.values
@@ -429,6 +429,8 @@ def _observe(t, y, diag, tracker):
             value = y[5] * 180.0 / np.pi
         elif p == PK_TORSO_PITCH:
             value = -y[2] * 180.0 / np.pi
+        elif p == PK_KNEE_PANEL:
+            value = knee_panel_depth(y, model.scalars, model.surfaces)
         else:
             value = diag[_PEAK_DIAG[p]] - tracker.offsets[p]
         if value > peaks[p]:
@@ -628,7 +630,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
         if remember and t >= t_end:
             # The key before the belt history below moves: the state this evaluation saw.
             _keep_end_evaluation(memory, y, accel, belt_state)
-        _observe(t, y, diag, tracker)
+        _observe(t, y, diag, tracker, model)
         _update_belt_history(belt_state, diag)
         # Record the first accepted state at or after each point of the grid t0 + k min_dt, so
         # that a call of length T gives T / min_dt samples whatever the step sizes.
