@@ -36,10 +36,9 @@ from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import ILCE
 from brake_env.simulator.trial import simulate_trial
 
-STIMULATION_COLUMNS = ("u_glutei", "u_hamstrings", "u_rectus_femoris", "u_vasti",
-                       "u_gastrocnemius", "u_soleus")
-TRICEPS = (4, 5)
-"""Indices of the gastrocnemius and soleus in the muscle order."""
+STIMULATION_COLUMNS = tuple(f"u_{name}" for name in MUSCLE_NAMES)
+"""The stimulation columns of a trials table, in the muscle order."""
+TRICEPS = (MUSCLE_NAMES.index("gastrocnemius"), MUSCLE_NAMES.index("soleus"))
 
 
 def pedal_force_structure(trials: pd.DataFrame, max_pedal_force: float = 1200.0) -> dict:
