@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from agents.calibration import TABLE2
+from brake_env.model.muscles import force_length
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import ILCE
 from brake_env.simulator.trial import simulate_trial
@@ -91,7 +92,8 @@ def achilles_states(stimulations: dict[str, Sequence[float]],
     """One row per named stimulation: pedal force, ankle angle and Achilles tendon force at
     impact, the Achilles force's peak over the braking simulation (the recorded states,
     2.0-3.0 s), and per triceps muscle the CE length over its optimum (l = L_CE / L_CEopt) and
-    the force-length factor max(0, 1 - ((l - 1) / W)^2) at impact."""
+    the model's force-length factor at impact (SPEC's parabola max(0, 1 - ((l - 1) / W)^2),
+    faded to zero below ``muscles.ce_guard_length``)."""
     params = params or ModelParams()
     m = params.muscles
     rows = []
@@ -108,8 +110,8 @@ def achilles_states(stimulations: dict[str, Sequence[float]],
         for i in TRICEPS:
             length = r.impact_state[ILCE + i] / m.optimal_length[i]
             row[f"{MUSCLE_NAMES[i]}_length"] = float(length)
-            row[f"{MUSCLE_NAMES[i]}_force_length"] = max(
-                0.0, 1.0 - ((length - 1.0) / m.width[i]) ** 2)
+            row[f"{MUSCLE_NAMES[i]}_force_length"] = force_length(
+                float(length), m.width[i], m.ce_guard_length)[0]
         rows.append(row)
     return pd.DataFrame(rows)
 

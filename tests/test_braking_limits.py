@@ -75,9 +75,12 @@ def test_fully_stimulated_triceps_shortens_into_the_flat_of_its_force_length_cur
     assert rows.loc["all", "achilles_force"] < 1500.0
     assert rows.loc["all", "achilles_force_peak"] >= rows.loc["all", "achilles_force"]
     assert 0.6 < rows.loc["light", "soleus_length"] < 1.2
+    # SPEC's parabola above the CE guard (0.1 optimal lengths), faded by a smoothstep below it
     ell, width = rows.loc["all", "soleus_length"], 1.039
-    assert rows.loc["all", "soleus_force_length"] == pytest.approx(
-        1.0 - ((ell - 1.0) / width) ** 2)
+    parabola = 1.0 - ((ell - 1.0) / width) ** 2
+    z = ell / 0.1
+    expected = parabola if ell >= 0.1 else parabola * z * z * (3.0 - 2.0 * z)
+    assert rows.loc["all", "soleus_force_length"] == pytest.approx(expected)
 
 
 def test_script_writes_its_report(tmp_path):

@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.braking_limits import (
     STIMULATION_COLUMNS,
+    TRICEPS,
     achilles_states,
     calibration_candidates,
     heel_law_forces,
@@ -59,6 +60,8 @@ def main() -> None:
         extremes["least effort at 400 N (Fig. 1)"] = list(
             json.loads(FIG1.read_text())["stimulation"].values())
     achilles = achilles_states(extremes, params)
+    full = achilles.iloc[0]
+    arm = -params.muscles.moment_arm_ankle[TRICEPS[1]]
     accepted = trials[trials["accepted"]]
     heel = heel_law_forces([0.010, 0.025, 0.050], params)
     elapsed = time.perf_counter() - t0
@@ -103,20 +106,25 @@ def main() -> None:
         "## Braking Achilles tendon force (0.8-3 kN from the lowest to the highest activation)",
         "",
         f"Largest Achilles force at impact over the accepted trials: "
-        f"{out['achilles_accepted_max']:.0f} N. Single stimulations (force-length factor "
-        "max(0, 1 - ((l - 1)/W)^2), l = L_CE / L_CEopt at impact; peak: over the braking "
-        "simulation):", "",
+        f"{out['achilles_accepted_max']:.0f} N. Single stimulations (l = L_CE / L_CEopt at "
+        "impact; force-length factor: SPEC's max(0, 1 - ((l - 1)/W)^2), faded to zero below "
+        "the CE guard of 0.1 optimal lengths; peak: over the braking simulation):", "",
         *_md_table(achilles.drop(columns=["u"])), "",
         "An activated triceps surae plantarflexes the foot, which nothing resists until the "
-        "forefoot presses on the toepan, so the muscles shorten until their force balances "
-        "the pedal's moment about the ankle: their contractile elements end at a fraction of "
-        "their optimal length (3-19 % at full stimulation, shorter than real fibres can "
-        "go), where Table 1's wide force-length curves (W 0.888 and 1.039) still give some "
-        "force. More stimulation buys more plantarflexion, not more force; the ankle "
-        "reference of the length table shifts the angle, not the force "
-        "(run3/sensitivity.csv: -4.5 N per deg at the 98th percentile). Reaching 3 kN would "
-        "take a narrower force-length curve, or a foot held from plantarflexing, neither of "
-        "which the publication gives.", "",
+        "sole presses on the toepan, so the muscles shorten until their force balances the "
+        "moment of the toepan's force about the ankle: their contractile elements end at a "
+        "fraction of their optimal length (3-19 % at full stimulation, shorter than real "
+        "fibres can go), where Table 1's wide force-length curves (W 0.888 and 1.039) and the "
+        f"CE guard leave little force. With every muscle at 1, {full['pedal_force']:.0f} N "
+        f"of pedal force is balanced by {full['achilles_force']:.0f} N x {arm:.3f} m (passive "
+        f"ankle moment and heel load aside): its line passes "
+        f"{100 * full['achilles_force'] * arm / full['pedal_force']:.1f} cm from the ankle. "
+        f"3 kN would need {3000 * arm:.0f} N m, e.g. 1200 N on the ball of the foot "
+        f"{3000 * arm / 1200:.2f} m from the ankle, and a foot that can roll flat onto the "
+        "toepan never builds that moment. More "
+        "stimulation buys more plantarflexion, not more force; the ankle reference of the "
+        "length table shifts the angle, not the force (run3/sensitivity.csv: -4.5 N per deg at "
+        "the 98th percentile).", "",
         "## Contact penetration in the crash (at most 25 mm)", "",
         "Quasi-static force of the published foot law a p^b (a = 8839, b = 1.066):", "",
         *_md_table(heel), "",
