@@ -82,6 +82,7 @@ PRE_IMPACT_VARIABLES = (
     ("ankle_angle", "ankle angle (plantarflexion -)", "deg"),
     ("hat_com_height", "HAT COM height above the seat bight", "m"),
     ("achilles_force", "F_AT, braking Achilles tendon force", "N"),
+    ("hip_seat_height", "hip joint (H-point) height above the seat pan", "m"),
 )
 PEAK_VARIABLES = (
     ("F_RF", "rearfoot force", "N"),

@@ -31,15 +31,18 @@ def _first_difference(a, b, path="") -> str | None:
     return None if a == b else f"{path}: {a!r} != {b!r}"
 
 
-ADDED_OUTPUTS = ("knee_panel_depth",)
-"""Crash outputs added after a golden file was recorded: new info and summary entries, which
-leave every recorded entry unchanged (:func:`_without_added_outputs`)."""
+ADDED_OUTPUTS = ("knee_panel_depth", "hip_seat_height")
+"""Outputs added after a golden file was recorded (a crash peak, a pre-impact variable): new
+info and summary entries, which leave every recorded entry unchanged
+(:func:`_without_added_outputs`)."""
 
 
 def _without_added_outputs(value):
     """``value`` without the info and summary entries of :data:`ADDED_OUTPUTS` (``NAME``,
-    ``t_NAME``, ``peak_NAME``, and a vector env's ``_``-prefixed masks of them)."""
-    added = {f"{prefix}{name}" for name in ADDED_OUTPUTS for prefix in ("", "t_", "peak_")}
+    ``t_NAME``, ``peak_NAME``, ``pre_impact_NAME``, and a vector env's ``_``-prefixed masks of
+    them)."""
+    added = {f"{prefix}{name}" for name in ADDED_OUTPUTS
+             for prefix in ("", "t_", "peak_", "pre_impact_")}
     if isinstance(value, dict):
         return {k: _without_added_outputs(v) for k, v in value.items()
                 if k.removeprefix("_") not in added}
@@ -52,9 +55,14 @@ def test_added_outputs_are_in_the_rollouts():
     """:func:`_without_added_outputs` removes something: the new outputs are really there, so the
     comparison with an older record below is not vacuous about them."""
     now = json.loads(json.dumps(rollouts()))
-    info = now["crash_single"][0][0]["info"]
-    assert f"peak_{ADDED_OUTPUTS[0]}" in info
-    assert f"peak_{ADDED_OUTPUTS[0]}" not in _without_added_outputs(info)
+    first = now["crash_single"][0][0]["info"]
+    assert "peak_knee_panel_depth" in first
+    assert "peak_knee_panel_depth" not in _without_added_outputs(first)
+    last = now["crash_single"][0][-1]["info"]
+    assert "pre_impact_hip_seat_height" in last and "hip_seat_height" in last["summary"]
+    stripped = _without_added_outputs(last)
+    assert "pre_impact_hip_seat_height" not in stripped
+    assert "hip_seat_height" not in stripped["summary"]
 
 
 def test_rollouts_match_the_recorded_golden_file_bitwise():

@@ -250,6 +250,22 @@ def test_knee_panel_depth_measures_the_knees_against_the_instrument_panel():
     assert simulate_trial([0.5] * 6).peaks["knee_panel_depth"] < -0.05
 
 
+def test_hip_seat_height_shows_a_driver_pushed_up_off_the_seat():
+    """The pre-impact ``hip_seat_height`` is the hip joint's distance to the seat pan's line
+    (here by hand from the cabin's numbers): about the thigh elements' 0.07 m offset less the
+    cushion's sink for a relaxed driver, and far more for a hip-extensor plank, which the
+    publication's HAT COM criterion accepts."""
+    params = ModelParams()
+    relaxed = simulate_trial(np.zeros(6), crash="none")
+    hip = relaxed.impact_state[:2]
+    by_hand = _gap_to(params, params.cabin.seat_pan, hip)
+    assert relaxed.pre_impact["hip_seat_height"] == pytest.approx(by_hand, abs=1e-12)
+    offset, travel = params.contacts.thigh_offset, params.contacts.seat_cushion_travel
+    assert offset - travel - 0.005 < by_hand < offset
+    plank = simulate_trial([0.984, 0.898, 0.055, 0.098, 0.719, 0.450], crash="none").pre_impact
+    assert plank["accepted"] and plank["hip_seat_height"] > by_hand + 0.15
+
+
 def test_airbag_holds_the_torso_that_a_load_limiter_lets_go():
     """A 4 kN shoulder-belt limiter alone lets the torso pitch and the chest travel further;
     the airbag takes over (restraints.md section 5): less pitch and chest excursion, the

@@ -26,6 +26,7 @@ import numpy as np
 
 from brake_env._jit import kernel
 from brake_env.model.body import N_COORDS
+from brake_env.model.cabin import SEAT_PAN, SURF_AX, SURF_AY, SURF_NX, SURF_NY, surface_table
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import INTEGRATION_METHODS, MUSCLE_NAMES, ModelParams
 from brake_env.simulator.derivative import (
@@ -49,9 +50,13 @@ from brake_env.simulator.integrator import (
 )
 
 PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
-                    "hat_com_height", "achilles_force")
+                    "hat_com_height", "achilles_force", "hip_seat_height")
 """Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
-HAT COM height above the seat bight (m) and the braking Achilles tendon force F_AT (N)."""
+HAT COM height above the seat bight (m), the braking Achilles tendon force F_AT (N) and the
+height of the hip joint (H-point) above the seat pan's line (m; about 0.05 for a relaxed driver:
+the thigh's posterior offset less the cushion's sink).  The last one is not a criterion of the
+publication: it shows the drivers who pushed themselves up off the seat while the reclining
+trunk kept their HAT COM under the 0.60 m limit."""
 
 REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
 """Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
@@ -92,6 +97,8 @@ class Protocol(NamedTuple):
     max_pedal_force: float
     max_heel_distance: float
     max_hat_com_height: float
+    seat_pan_line: tuple[float, float, float, float]
+    """A point (m) of the seat pan's line and its unit normal into the cabin, vehicle frame."""
     braking: StepControl
     """Error control before impact."""
     crash: StepControl
@@ -123,6 +130,8 @@ def compile_protocol(params: ModelParams) -> Protocol:
         max_pedal_force=float(pr.max_pedal_force),
         max_heel_distance=float(pr.max_heel_distance),
         max_hat_com_height=float(pr.max_hat_com_height),
+        seat_pan_line=tuple(float(v) for v in surface_table(params)[
+            SEAT_PAN, [SURF_AX, SURF_AY, SURF_NX, SURF_NY]]),
         braking=StepControl(atol, float(it.rtol), float(it.max_step), float(it.min_step),
                             int(it.max_steps), method),
         crash=StepControl(atol, float(it.rtol), float(it.max_step_crash), float(it.min_step),
@@ -202,6 +211,11 @@ UNSTABLE_PRE_IMPACT: dict[str, Any] = {"accepted": False, "rejection_reasons": (
 """Pre-impact record of a trial whose braking phase could not be integrated."""
 
 
+def _hip_seat_height(y: np.ndarray, seat_pan_line: tuple[float, float, float, float]) -> float:
+    ax, ay, nx, ny = seat_pan_line
+    return float((y[0] - ax) * nx + (y[1] - ay) * ny)
+
+
 def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) -> dict[str, Any]:
     """Pre-impact variables (:data:`PRE_IMPACT_NAMES`) from the diagnostics and state at impact,
     with the acceptance decision and the reasons for a rejection."""
@@ -214,6 +228,7 @@ def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) ->
         "ankle_angle": math.degrees(y[ANKLE_R]),
         "hat_com_height": float(diag[D_HAT_HEIGHT]),
         "achilles_force": float(diag[D_F_AT]),
+        "hip_seat_height": _hip_seat_height(y, protocol.seat_pan_line),
         "accepted": flags == 0,
         "rejection_reasons": rejection_reasons(flags),
     }
