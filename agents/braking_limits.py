@@ -45,8 +45,9 @@ TRICEPS = (MUSCLE_NAMES.index("gastrocnemius"), MUSCLE_NAMES.index("soleus"))
 def pedal_force_structure(trials: pd.DataFrame, max_pedal_force: float = 1200.0) -> dict:
     """OLS of ``pedal_force`` on an intercept and the six stimulations over all braking trials
     (coefficients in N per unit stimulation, r^2), and the accepted trials' pedal force: mean,
-    SD, 1st/50th/99th percentiles, and the SD of a uniform distribution from their 1st
-    percentile to ``max_pedal_force`` (N)."""
+    SD, 1st/50th/99th percentiles, the SD of a uniform distribution from their 1st percentile
+    to ``max_pedal_force`` (N), and the cut below which the same trials would have Table 2's
+    SD."""
     x = np.column_stack([np.ones(len(trials)), trials[list(STIMULATION_COLUMNS)].to_numpy()])
     y = trials["pedal_force"].to_numpy(dtype=float)
     coef, *_ = np.linalg.lstsq(x, y, rcond=None)
@@ -63,7 +64,20 @@ def pedal_force_structure(trials: pd.DataFrame, max_pedal_force: float = 1200.0)
         "accepted_p01": float(low), "accepted_p50": float(median), "accepted_p99": float(high),
         "uniform_sd": float((max_pedal_force - low) / math.sqrt(12.0)),
         "target_sd": TABLE2["pedal_force"][1],
+        "cut_for_target_sd": _cut_for_sd(accepted, TABLE2["pedal_force"][1]),
     }
+
+
+def _cut_for_sd(pedal_force: np.ndarray, target_sd: float) -> float | None:
+    """The upper BF cut (N, to 5 N) below which these pedal forces have the target SD: the
+    largest cut whose SD does not exceed it (None if even the smallest cut's SD does)."""
+    values = np.sort(pedal_force)
+    best = None
+    for cut in np.arange(values[0] + 100.0, values[-1] + 5.0, 5.0):
+        kept = values[values <= cut]
+        if len(kept) > 1 and kept.std(ddof=1) <= target_sd:
+            best = float(cut)
+    return best
 
 
 def calibration_candidates(histories: Sequence[Path], min_accepted_fraction: float = 0.3,

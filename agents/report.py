@@ -962,8 +962,14 @@ def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
                f"{pulse_ms:g} ms{pulse_note})\n")
     rows = []
     for r in times.to_dict("records"):
-        if not math.isfinite(float(r["n"])) or not r["n"]:
-            missing_text = NOT_RECORDED if not math.isfinite(float(r["n"])) else "no trials"
+        recorded = math.isfinite(float(r["n"]))
+        if recorded and not r["n"] and r["n_unloaded"]:
+            # recorded, but the force stayed 0 in every crash: no peak to time
+            rows.append([str(r["variable"]), f"all {int(r['n_unloaded'])}", "–", "–", "–", "–",
+                         "–"])
+            continue
+        if not recorded or not r["n"]:
+            missing_text = NOT_RECORDED if not recorded else "no trials"
             rows.append([str(r["variable"]), missing_text, "–", "–", "–", "–", "–"])
             missing.append(f"{r['variable']} peak time")
             continue

@@ -36,6 +36,8 @@ def test_pedal_force_structure_recovers_a_known_linear_law():
     assert s["uniform_sd"] == pytest.approx((1200.0 - low) / math.sqrt(12.0))
     # the accepted BF is then nearly uniform up to the cut: its SD is close to the uniform one
     assert s["accepted_sd"] == pytest.approx(s["uniform_sd"], rel=0.05)
+    # uniform from about 100 N: an SD of 202 N needs a width of 202 sqrt(12) = 700 N
+    assert s["cut_for_target_sd"] == pytest.approx(100.0 + 202.0 * math.sqrt(12.0), abs=25.0)
 
 
 def test_calibration_candidates_filter_by_every_table2_mean(tmp_path):

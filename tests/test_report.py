@@ -22,6 +22,7 @@ from agents.figures import risk_map_figure
 from agents.regression import fit
 from agents.report import (
     KINEMATIC_VARIABLES,
+    _fidelity_markdown,
     fidelity_tables,
     paper_style,
     peak_time_table,
@@ -391,3 +392,11 @@ def test_a_force_that_is_never_loaded_has_no_peak_time():
     assert times.loc["F_CF", "n_unloaded"] == 0
     assert fidelity_tables(trials)["peak_times"].set_index("variable").loc[
         "F_RF", "within_60ms"] == pytest.approx(1 / 5)
+
+    # Never loaded in any crash: recorded, with no peak time, and not reported as missing.
+    crashed = trials["crashed"].to_numpy()
+    trials.loc[crashed, "F_RF"] = 0.0
+    trials.loc[crashed, "t_F_RF"] = 0.0
+    text = "\n".join(_fidelity_markdown(fidelity_tables(trials), 0.1, True, False))
+    assert f"| F_RF | all {ACCEPTED} |" in text
+    assert "F_RF peak time" not in text

@@ -220,9 +220,9 @@ def test_optional_restraints_sit_where_their_sources_put_them():
 def test_knee_panel_depth_measures_the_knees_against_the_instrument_panel():
     """The ``knee_panel_depth`` peak is minus the gap of the deeper knee front to the knee
     bolster's line (here from the body's joint positions), with the bolster contact on or off.
-    In a crash the publication's cabin (no panel, the default) lets a hip-extensor "plank"
-    posture drive its knees far through the panel's line; with the bolster on, the knee stops
-    on it within the bolster's crush."""
+    The publication's cabin (no panel, the default) lets a hip-extensor "plank" posture, by
+    the end of a crash, put its knees far through the panel's line; with the bolster on, the
+    knee stops on it within the bolster's crush."""
     from brake_env.model.body import segment_points
     from brake_env.simulator.derivative import compile_model, knee_panel_depth
     from brake_env.simulator.seated import seated_state

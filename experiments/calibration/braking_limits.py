@@ -90,8 +90,9 @@ def main() -> None:
         f"percentile) to the cut: mean {structure['accepted_mean']:.0f}, SD "
         f"{structure['accepted_sd']:.0f} N, against {structure['uniform_sd']:.0f} N for a "
         f"uniform distribution on that range. Table 2's SD of "
-        f"{structure['target_sd']:.0f} N would need half the vasti's gain or a cut near "
-        "950 N. The seat moves where the leg pushes from, not this gain (Table 1's vasti: "
+        f"{structure['target_sd']:.0f} N would need half the vasti's gain or a cut at "
+        f"{structure['cut_for_target_sd']:.0f} N instead of 1200 N. The seat moves where the "
+        "leg pushes from, not this gain (Table 1's vasti: "
         "7403 N, moment arm 0.042 m).", "",
     ]
     if candidates.get("candidates"):
