@@ -240,9 +240,11 @@ class BrakePostureEnv(gym.Env):
     `reset`: the context (`target_pedal_force`, `delta_v`, `pulse_duration`).  `step`: the
     reward terms (`reward_crash`, `reward_braking`, `reward_posture`, `reward_unstable`), the
     pre-impact variables (`pre_impact_pedal_force`, `..._heel_distance`, `..._hip_angle`,
-    `..._knee_angle`, `..._ankle_angle` in deg, `..._hat_com_height`, `..._hip_seat_height`, `..._accepted`,
-    `..._rejection_reasons`), the peaks (`peak_F_RF`, `peak_F_AT`, `peak_F_CF`, `peak_F_AJ`,
-    `peak_dorsiflexion`), `unstable` and `summary`: the fields of `TrialResult.to_row()`, the
+    `..._knee_angle`, `..._ankle_angle` in deg, `..._hat_com_height`, `..._hip_seat_height`,
+    `..._accepted`, `..._rejection_reasons`), the peaks (`peak_F_RF`, `peak_F_AT`, `peak_F_CF`,
+    `peak_F_AJ`, `peak_dorsiflexion` and those of the kinematic checks, `peak_torso_pitch`, ...,
+    `peak_knee_panel_depth`: every name of `brake_env.simulator.integrator.PEAK_NAMES`),
+    `unstable` and `summary`: the fields of `TrialResult.to_row()`, the
     publication's regression prediction for the episode's BF, HD, KA (`predicted_F_RF`,
     `predicted_F_CF`, `predicted_F_AJ`, flags `predicted_outside_domain`, `..._negative`) and the
     injury risks (`calcaneal_fracture_risk`: F_RF >= 4000 N, `ankle_injury_probability`: Kuppa
