@@ -5,8 +5,10 @@ angles and heel distance) and the braking Achilles tendon force range 0.8-3 kN.
 Free parameters (:data:`FREE_PARAMETERS`, each with bounds): the seat position (the bight's
 fore-aft and height), the seat pan and seat back angles, the back-contact depth of the L5/T4
 points, the ankle reference of the muscle-length table and the friction regularisation
-velocity.  Published values (Table 1, the contact laws, seat stiffness and damping, friction 1.0,
-the belts) stay.  Only the braking phase is simulated: the crash is never looked at.
+velocity; optionally (:data:`TOEPAN_ANGLE`, calibration round 4) the toepan angle, which SPEC
+section 5 sets to 45 deg without a source.  Published values (Table 1, the contact laws, seat
+stiffness and damping, friction 1.0, the belts) stay.  Only the braking phase is simulated: the
+crash is never looked at.
 
 The objective uses common random numbers (the same stimulation sets for every candidate) and is
 minimised with CMA-ES (the maintained ``cma`` package); :func:`sensitivity` gives central finite
@@ -56,6 +58,8 @@ class FreeParameter:
     default: float
     unit: str
     apply: Callable[[dict[str, dict[str, Any]], float, ModelParams], None]
+    read: Callable[[ModelParams], float]
+    """The parameter's value in a parameter record (its unit)."""
 
 
 def _set_bight_x(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
@@ -83,19 +87,40 @@ def _set_back_depth(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -
 
 
 FREE_PARAMETERS = (
-    FreeParameter("seat_bight_x", -1.00, -0.76, -0.88, "m", _set_bight_x),
-    FreeParameter("seat_bight_y", 0.10, 0.28, 0.17, "m", _set_bight_y),
+    FreeParameter("seat_bight_x", -1.00, -0.76, -0.88, "m", _set_bight_x,
+                  lambda p: p.cabin.seat_bight[0]),
+    FreeParameter("seat_bight_y", 0.10, 0.28, 0.17, "m", _set_bight_y,
+                  lambda p: p.cabin.seat_bight[1]),
     FreeParameter("seat_pan_angle_deg", 4.0, 22.0, 14.04, "deg",
-                  _set("cabin", "seat_pan_angle_deg")),
+                  _set("cabin", "seat_pan_angle_deg"), lambda p: p.cabin.seat_pan_angle_deg),
     FreeParameter("seat_back_angle_deg", 15.0, 35.0, 25.03, "deg",
-                  _set("cabin", "seat_back_angle_deg")),
-    FreeParameter("back_depth", 0.06, 0.22, 0.09, "m", _set_back_depth),
+                  _set("cabin", "seat_back_angle_deg"), lambda p: p.cabin.seat_back_angle_deg),
+    FreeParameter("back_depth", 0.06, 0.22, 0.09, "m", _set_back_depth,
+                  lambda p: -p.contacts.back_points[0][0]),
     FreeParameter("ankle_reference_deg", 60.0, 120.0, 90.0, "deg",
-                  _set("muscles", "ankle_reference_deg")),
+                  _set("muscles", "ankle_reference_deg"), lambda p: p.muscles.ankle_reference_deg),
     FreeParameter("friction_velocity", 0.02, 0.5, 0.05, "m/s",
-                  _set("contacts", "friction_velocity")),
+                  _set("contacts", "friction_velocity"), lambda p: p.contacts.friction_velocity),
 )
 """The parameters the publication does not give, with bounds (SPEC section 10)."""
+
+TOEPAN_ANGLE = FreeParameter("toepan_angle_deg", 30.0, 65.0, 45.0, "deg",
+                             _set("cabin", "toepan_angle_deg"), lambda p: p.cabin.toepan_angle_deg)
+"""The toepan's angle above the floorpan: a cabin angle that the publication does not give (a
+1992 Ford Taurus's, not public) and SPEC section 5 sets to 45 deg; free in calibration round 4
+(``run_calibration.py --toepan-angle``).  It turns the foot's bearing surface, so it moves the
+ankle angle's spread and the lever of the toepan's force about the ankle, which the braking
+Achilles force balances (about 0.06-0.07 m on a 45 deg toepan, where a plantarflexed foot bears
+on its toes)."""
+
+
+def free_parameters_named(names: Sequence[str]) -> tuple[FreeParameter, ...]:
+    """The free parameters of these names (a run's ``settings["free"]``), in that order."""
+    known = {p.name: p for p in (*FREE_PARAMETERS, TOEPAN_ANGLE)}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"unknown free parameter(s) {unknown}; known: {sorted(known)}")
+    return tuple(known[n] for n in names)
 
 
 def params_for(values: Sequence[float], base: ModelParams | None = None,
@@ -254,5 +279,7 @@ def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
     return pd.DataFrame(rows).T
 
 
-__all__ = ["ACHILLES_RANGE", "FREE_PARAMETERS", "TABLE2", "FreeParameter", "braking_statistics",
-           "calibrate", "evaluate", "objective_terms", "params_for", "sensitivity"]
+__all__ = ["ACHILLES_RANGE", "FREE_PARAMETERS", "TABLE2", "TOEPAN_ANGLE", "FreeParameter",
+           "braking_statistics", "calibrate", "evaluate", "free_parameters_named",
+           "objective_terms", "params_for",
+           "sensitivity"]

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -51,6 +54,19 @@ def test_free_parameters_are_unpublished_and_applied_to_the_record():
     assert p.belts == d.belts
 
 
+def test_every_free_parameter_reads_back_the_value_it_writes():
+    free = cal.FREE_PARAMETERS + (cal.TOEPAN_ANGLE,)
+    defaults = ModelParams()
+    values = [p.low + 0.3 * (p.high - p.low) for p in free]
+    p = cal.params_for(values, free=free)
+    for f, v in zip(free, values, strict=True):
+        assert f.read(p) == pytest.approx(v, abs=1e-12), f.name
+        assert f.low <= f.read(defaults) <= f.high, f.name
+    assert p.cabin.toepan_angle_deg == pytest.approx(40.5)
+    # the toepan keeps its length and its junction with the floorpan
+    assert p.cabin.toepan_length == defaults.cabin.toepan_length
+
+
 def test_reduced_calibration_run_writes_history_and_resumes(tmp_path, monkeypatch):
     free = cal.FREE_PARAMETERS[:2]
     calls = []
@@ -85,3 +101,33 @@ def test_sensitivity_has_a_row_per_parameter():
     table = cal.sensitivity([90.0], n_trials=12, seed=1, free=free, workers=2)
     assert list(table.index) == ["ankle_reference_deg"]
     assert np.isfinite(table.loc["ankle_reference_deg", "ankle_angle_mean"])
+
+
+def test_round4_script_calibrates_the_toepan_angle_too(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, str(root / "experiments/calibration/run_calibration.py"),
+                    "--out", str(tmp_path), "--trials", "8", "--evaluations", "4",
+                    "--start", "defaults", "--toepan-angle", "--no-sensitivity"],
+                   check=True, cwd=root, capture_output=True, text=True)
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["settings"]["free"][-1] == "toepan_angle_deg"
+    assert result["settings"]["start"][-1] == ModelParams().cabin.toepan_angle_deg
+    assert 30.0 <= result["values"]["toepan_angle_deg"] <= 65.0
+    assert "| toepan_angle_deg (deg) |" in (tmp_path / "report.md").read_text()
+
+
+def test_held_out_check_uses_the_runs_own_free_parameters(tmp_path):
+    root = Path(__file__).resolve().parents[1]
+    result = json.loads((root / "experiments/calibration/run4/result.json").read_text())
+    (tmp_path / "result.json").write_text(json.dumps(result))
+    subprocess.run([sys.executable, str(root / "experiments/calibration/check_candidate.py"),
+                    str(tmp_path), "--n", "12", "--seeds", "5"],
+                   check=True, cwd=root, capture_output=True, text=True)
+    out = json.loads((tmp_path / "check.json").read_text())
+    free = cal.free_parameters_named(result["settings"]["free"])
+    expected = cal.params_for([result["values"][p.name] for p in free], free=free)
+    assert expected.cabin.toepan_angle_deg == pytest.approx(result["values"]["toepan_angle_deg"])
+    assert out["params_hash"] == expected.hash != ModelParams().hash
+    assert set(out["studies"]) == {"5"} and "| 5 |" in (tmp_path / "check.md").read_text()
+    with pytest.raises(ValueError, match="unknown free parameter"):
+        cal.free_parameters_named(["seat_height"])

@@ -2,7 +2,7 @@
 10) and write the report of targets, achieved values and sensitivities.
 
     python experiments/calibration/run_calibration.py [--out experiments/calibration/run]
-        [--trials 400] [--evaluations 250] [--seed 0]
+        [--trials 400] [--evaluations 250] [--seed 0] [--start probe|defaults] [--toepan-angle]
 
 Resumable (rerun the same command). Outputs: ``history.csv`` (every evaluation), ``result.json``
 (the best parameters and their statistics, run time), ``sensitivity.csv`` and ``report.md``.
@@ -22,6 +22,8 @@ from agents.calibration import (
     ACHILLES_RANGE,
     FREE_PARAMETERS,
     TABLE2,
+    TOEPAN_ANGLE,
+    FreeParameter,
     calibrate,
     sensitivity,
 )
@@ -41,7 +43,7 @@ def _markdown_table(table) -> str:
     return "\n".join([head, rule, *rows])
 
 
-def write_report(out: Path, result: dict, table) -> None:
+def write_report(out: Path, result: dict, table, free=FREE_PARAMETERS) -> None:
     s = result["statistics"]
     lines = ["# Calibration of the unpublished parameters (braking phase only)", "",
              f"CMA-ES, {result['evaluations']} evaluations of {result['settings']['n_trials']} "
@@ -50,7 +52,7 @@ def write_report(out: Path, result: dict, table) -> None:
              f"objective {result['objective']:.3f}.", "",
              "## Calibrated values", "", "| parameter | value | bounds | SPEC default |",
              "| --- | --- | --- | --- |"]
-    for p in FREE_PARAMETERS:
+    for p in free:
         lines.append(f"| {p.name} ({p.unit}) | {result['values'][p.name]:.4g} | "
                      f"{p.low:g} to {p.high:g} | {p.default:g} |")
     lines += ["", "## Targets (Table 2, accepted trials) against achieved", "",
@@ -70,14 +72,12 @@ def write_report(out: Path, result: dict, table) -> None:
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
-def _current_values() -> list[float]:
+def _current_values(free: tuple[FreeParameter, ...]) -> list[float]:
     """The free parameters' values in today's default ``ModelParams``."""
     from brake_env.params import ModelParams
 
     p = ModelParams()
-    return [p.cabin.seat_bight[0], p.cabin.seat_bight[1], p.cabin.seat_pan_angle_deg,
-            p.cabin.seat_back_angle_deg, -p.contacts.back_points[0][0],
-            p.muscles.ankle_reference_deg, p.contacts.friction_velocity]
+    return [f.read(p) for f in free]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,24 +90,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--start", choices=("probe", "defaults"), default="probe",
                         help="start from the probe point or from today's defaults (a second "
                              "round after a model change)")
+    parser.add_argument("--toepan-angle", action="store_true",
+                        help="also calibrate the toepan angle (round 4; it starts at 45 deg)")
+    parser.add_argument("--sigma0", type=float, default=None,
+                        help="CMA-ES's initial step in the unit box (default 0.2 from the probe "
+                             "point, 0.08 from the defaults)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     t0 = time.perf_counter()
-    start = PROBE_START if args.start == "probe" else _current_values()
+    free = FREE_PARAMETERS + ((TOEPAN_ANGLE,) if args.toepan_angle else ())
+    if args.start == "probe":
+        start = list(PROBE_START) + [p.default for p in free[len(PROBE_START):]]
+    else:
+        start = _current_values(free)
+    sigma0 = args.sigma0 or (0.2 if args.start == "probe" else 0.08)
     result = calibrate(out, n_trials=args.trials, seed=args.seed,
-                       max_evaluations=args.evaluations, start=start,
-                       sigma0=0.2 if args.start == "probe" else 0.08)
-    values = [result["values"][p.name] for p in FREE_PARAMETERS]
+                       max_evaluations=args.evaluations, start=start, sigma0=sigma0, free=free)
+    values = [result["values"][p.name] for p in free]
     if args.no_sensitivity:
         import pandas as pd
 
         table = pd.DataFrame()
     else:
-        table = sensitivity(values, n_trials=args.trials, seed=args.seed)
+        table = sensitivity(values, n_trials=args.trials, seed=args.seed, free=free)
         table.to_csv(out / "sensitivity.csv")
     result["total_wall_time_s"] = time.perf_counter() - t0
     (out / "result.json").write_text(json.dumps(result, indent=2))
-    write_report(out, result, table)
+    write_report(out, result, table, free)
     print(json.dumps({"objective": result["objective"], "values": result["values"]}, indent=2))
     print(f"wrote {out / 'report.md'}", file=sys.stderr)
     return 0 if np.isfinite(result["objective"]) else 1
