@@ -234,9 +234,27 @@ MAX_BINS = 40
 
 
 def _shade_ranges(ax: Any, values: np.ndarray, check: tuple[float, float] | None,
-                  band: tuple[float, float] | None) -> None:
+                  band: tuple[float, float] | None, log_scale: bool = False) -> None:
     """Histogram of ``values`` with the check range (green) and literature band (orange,
-    hatched) shaded; the x limits take in the data and every finite range end."""
+    hatched) shaded; the x limits take in the data and every finite range end.  ``log_scale``:
+    logarithmic bins and axis over the positive values (a quantity spread over decades)."""
+    if log_scale:
+        values = values[values > 0]
+        if len(values) and np.ptp(values) > 0:
+            ends = [e for r in (check, band) if r is not None for e in r
+                    if math.isfinite(e) and e > 0]
+            lo = min([float(values.min())] + ends) / 1.5
+            hi = max([float(values.max())] + ends) * 1.5
+            if check is not None:
+                ax.axvspan(max(check[0], lo), min(check[1], hi), color=CHECK_COLOR, alpha=0.18,
+                           lw=0)
+            ax.hist(values, bins=np.geomspace(values.min(), values.max(), MAX_BINS + 1),
+                    color="C0", alpha=0.8)
+            ax.axvline(float(np.median(values)), color="0.15", ls="--", lw=1.0)
+            ax.set_xscale("log")
+            ax.set_xlim(lo, hi)
+            ax.grid(True, alpha=0.3)
+            return
     ends = [e for r in (check, band) if r is not None for e in r if math.isfinite(e)]
     if check is not None and not math.isfinite(check[0]) and len(values) and values.min() >= 0:
         ends.append(0.0)  # a non-negative quantity below a one-sided bound: show from 0
@@ -271,10 +289,10 @@ def kinematics_figure(trials: pd.DataFrame, variables: Sequence[Any],
     hatched orange.
 
     ``variables`` holds records with the fields of :class:`agents.report.KinematicVariable`
-    (``column``, ``label``, ``unit``, ``scale``, ``band``, ``check``); those whose column the
-    trials lack are skipped.  With ``achilles_range_n`` (N) and an ``achilles_force`` column, a
-    last panel shows the braking Achilles tendon force over the accepted trials (in kN) with that
-    range as the literature band.
+    (``column``, ``label``, ``unit``, ``scale``, ``band``, ``check``, optionally ``log_scale``);
+    those whose column the trials lack are skipped.  With ``achilles_range_n`` (N) and an
+    ``achilles_force`` column, a last panel shows the braking Achilles tendon force over the
+    accepted trials (in kN) with that range as the literature band.
     """
     data = _usable(trials)
     panels = []
@@ -282,20 +300,21 @@ def kinematics_figure(trials: pd.DataFrame, variables: Sequence[Any],
         if var.column in data:
             v = data[var.column].to_numpy(dtype=float) * var.scale
             panels.append((textwrap.fill(f"{var.label} ({var.unit})", TITLE_WIDTH),
-                           v[np.isfinite(v)], var.check, var.band))
+                           v[np.isfinite(v)], var.check, var.band,
+                           getattr(var, "log_scale", False)))
     if achilles_range_n is not None and "achilles_force" in trials:
         acc = trials.loc[trials["accepted"].eq(True), "achilles_force"].to_numpy(dtype=float)
         lo, hi = achilles_range_n
         panels.append((f"braking Achilles tendon force, accepted trials (kN)\ntarget range "
                        f"{lo / 1e3:g}-{hi / 1e3:g} kN (SPEC section 10)",
-                       acc[np.isfinite(acc)] / 1e3, None, (lo / 1e3, hi / 1e3)))
+                       acc[np.isfinite(acc)] / 1e3, None, (lo / 1e3, hi / 1e3), False))
     ncols = min(4, max(len(panels), 1))
     nrows = max(1, math.ceil(len(panels) / ncols))
     figsize = figsize or (3.6 * ncols + 0.6, 3.0 * nrows + 0.9)
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False)
-    for ax, (title, values, check, band) in zip(axes.flat, panels, strict=False):
-        _shade_ranges(ax, values, check, band)
+    for ax, (title, values, check, band, log_scale) in zip(axes.flat, panels, strict=False):
+        _shade_ranges(ax, values, check, band, log_scale)
         if check is not None and len(values):
             inside = float(np.mean((values >= check[0]) & (values <= check[1])))
             title += f"\n{100 * inside:.0f} % in the check range"

@@ -83,6 +83,7 @@ PRE_IMPACT_VARIABLES = (
     ("hat_com_height", "HAT COM height above the seat bight", "m"),
     ("achilles_force", "F_AT, braking Achilles tendon force", "N"),
     ("hip_seat_height", "hip joint (H-point) height above the seat pan", "m"),
+    ("kinetic_energy", "body's kinetic energy relative to the vehicle", "J"),
 )
 PEAK_VARIABLES = (
     ("F_RF", "rearfoot force", "N"),
@@ -137,6 +138,8 @@ class KinematicVariable(NamedTuple):
     band: tuple[float, float] | None
     check: tuple[float, float] | None
     check_text: str
+    log_scale: bool = False
+    """Draw its distribution on a logarithmic axis (a quantity spread over decades)."""
 
 
 KINEMATIC_VARIABLES = (
@@ -178,8 +181,14 @@ KINEMATIC_VARIABLES = (
         "restraints.md section 6); the publication has no panel (nor do the defaults: "
         "contacts.knee_bolster), so a knee beyond its line would have struck it",
         None, (-math.inf, 0.0), "<= 0 mm (negative: clearance)"),
+    KinematicVariable(
+        "kinetic_energy", "body's kinetic energy at impact (relative to the vehicle)", "J", 1.0,
+        "at rest: the publication's accepted trials are \"stable braking postures\"; 1 J is the "
+        "whole body moving at 0.16 m/s, or the trunk alone turning about the hip at 29 deg/s",
+        None, (-math.inf, 1.0), "<= 1 J", log_scale=True),
 )
-"""The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6."""
+"""The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6, and the
+motion of the braking posture when the crash begins."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -310,6 +310,10 @@ def format_result(result: Any, params: Any, pulse: Any = None) -> str:
             row("knee angle KA", pre["knee_angle"], ".1f", "deg", "(flexion -)"),
             row("ankle angle", pre["ankle_angle"], ".1f", "deg", "(plantarflexion -)"),
             row("HAT COM height", pre["hat_com_height"], ".4f", "m", "(above seat bight)"),
+            row("Achilles tendon force F_AT", pre["achilles_force"], ".1f", "N"),
+            row("hip above the seat pan", pre["hip_seat_height"], ".4f", "m"),
+            row("kinetic energy", pre["kinetic_energy"], ".3f", "J",
+                "(body, relative to the vehicle; 0 at rest)"),
         ]
     reasons = {
         "pedal_force": f"BF outside [0, {pr.max_pedal_force:g}] N",

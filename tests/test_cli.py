@@ -76,8 +76,8 @@ def test_simulate_table_and_plot(tmp_path, capsys):
     out = captured.out
     assert "Traceback" not in captured.err
     for text in ("brake pedal force BF", "heel distance HD", "knee angle KA", "HAT COM height",
-                 "accepted", "F_RF", "F_AT", "F_CF", "F_AJ", "dorsiflexion", " N ", " ms",
-                 " deg", ModelParams().hash):
+                 "hip above the seat pan", "kinetic energy", "accepted", "F_RF", "F_AT", "F_CF",
+                 "F_AJ", "dorsiflexion", " N ", " ms", " deg", ModelParams().hash):
         assert text in out, text
     # The pedal force row carries a number in N.
     row = next(line for line in out.splitlines() if "brake pedal force" in line)

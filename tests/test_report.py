@@ -235,6 +235,8 @@ def _synthetic_trials() -> pd.DataFrame:
     for name, values in kin.items():
         cols[name] = np.r_[values, nan2]
         cols[f"t_{name}"] = np.r_[[0.08] * ACCEPTED, nan2]
+    # a pre-impact variable (no peak time); <= 1 J, the end included: 7 of 8 -> 87.5 %, fails
+    cols["kinetic_energy"] = np.r_[[0.01] * 6 + [1.0, 5.0], nan2]
     return pd.DataFrame(cols)
 
 
@@ -292,14 +294,16 @@ def test_fidelity_tables_by_hand():
 
     checks = tables["kinematic_checks"].set_index("variable")
     assert list(checks.index) == ["torso_pitch", "hip_excursion", "shoulder_belt_force",
-                                  "max_penetration", "seat_penetration", "knee_panel_depth"]
-    assert list(checks["n"]) == [ACCEPTED] * 6
+                                  "max_penetration", "seat_penetration", "knee_panel_depth",
+                                  "kinetic_energy"]
+    assert list(checks["n"]) == [ACCEPTED] * 7
     for name, fraction, passed in (("torso_pitch", 6 / 8, False),
                                    ("hip_excursion", 7 / 8, False),
                                    ("shoulder_belt_force", 1.0, True),
                                    ("max_penetration", 1.0, True),
                                    ("seat_penetration", 7 / 8, False),
-                                   ("knee_panel_depth", 1.0, True)):
+                                   ("knee_panel_depth", 1.0, True),
+                                   ("kinetic_energy", 7 / 8, False)):
         assert checks.loc[name, "fraction"] == pytest.approx(fraction), name
         assert _flag(checks.loc[name, "passed"]) is passed, name
 
@@ -350,7 +354,7 @@ def test_fidelity_section_of_an_old_study(tmp_path):
     trials = pd.read_parquet(old / "trials.parquet")
     gone = ["achilles_force"] + [c for v in KINEMATIC_VARIABLES
                                  for c in (v.column, f"t_{v.column}")]
-    trials.drop(columns=gone).to_parquet(old / "trials.parquet")
+    trials.drop(columns=gone, errors="ignore").to_parquet(old / "trials.parquet")
     record = json.loads((old / "study.json").read_text())
     del record["pulse"]
     (old / "study.json").write_text(json.dumps(record))
@@ -400,3 +404,17 @@ def test_a_force_that_is_never_loaded_has_no_peak_time():
     text = "\n".join(_fidelity_markdown(fidelity_tables(trials), 0.1, True, False))
     assert f"| F_RF | all {ACCEPTED} |" in text
     assert "F_RF peak time" not in text
+
+
+def test_kinematics_figure_draws_the_kinetic_energy_on_a_log_axis():
+    """The kinetic energy at impact spans five decades (a settled driver's 1e-4 J to a trunk
+    falling back at 60 J): its panel has logarithmic bins, the other panels linear ones."""
+    from agents.figures import kinematics_figure
+
+    trials = _synthetic_trials()
+    fig = kinematics_figure(trials, KINEMATIC_VARIABLES)
+    axes = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+    energy = next(v for v in KINEMATIC_VARIABLES if v.column == "kinetic_energy")
+    log = [ax.get_title().replace("\n", " ").startswith(energy.label) for ax in axes]
+    assert energy.log_scale and sum(log) == 1 and len(axes) == len(KINEMATIC_VARIABLES)
+    assert [ax.get_xscale() for ax in axes] == ["log" if x else "linear" for x in log]

@@ -266,6 +266,37 @@ def test_hip_seat_height_shows_a_driver_pushed_up_off_the_seat():
     assert plank["accepted"] and plank["hip_seat_height"] > by_hand + 0.15
 
 
+def test_kinetic_energy_at_impact_shows_a_driver_still_moving():
+    """The pre-impact ``kinetic_energy`` is the body's, relative to the vehicle, by hand: for a
+    pure translation 0.5 m v^2 with the whole body's mass, and for the impact state the sum over
+    the segments of 0.5 m |v_com|^2 + 0.5 I omega^2 from finite differences of the landmarks'
+    positions.  A relaxed driver is at rest; a hip-extensor plank, which the publication's
+    criteria accept, is falling back at impact."""
+    from brake_env.model.body import kinetic_energy, segment_points, segment_table
+
+    params = ModelParams()
+    b = params.body
+    bodies = [b.hat, b.thigh, b.shank, b.foot, b.thigh, b.shank, b.foot]
+    mass = sum(seg.mass for seg in bodies)
+    q = simulate_trial(np.zeros(6), crash="none").impact_state[:9]
+    assert kinetic_energy(q, np.r_[0.3, -0.4, np.zeros(7)], segment_table(params)) == \
+        pytest.approx(0.5 * mass * 0.25, rel=1e-12)
+
+    plank = simulate_trial([0.9833, 0.9617, 0.0030, 0.0778, 0.6789, 0.2180], crash="none")
+    q, qd = plank.impact_state[:9], plank.impact_state[9:18]
+    h = 1e-6
+    com_velocity = (segment_points(q + h * qd, params)["com"]
+                    - segment_points(q - h * qd, params)["com"]) / (2 * h)
+    # absolute angular velocities down the tree: HAT, then each leg's hip, knee, ankle
+    rates = [qd[2]] + [qd[2] + qd[j:j + k].sum() for j in (3, 6) for k in (1, 2, 3)]
+    by_hand = sum(0.5 * seg.mass * v @ v + 0.5 * seg.inertia * w ** 2
+                  for seg, v, w in zip(bodies, com_velocity, rates, strict=True))
+    assert plank.pre_impact["kinetic_energy"] == pytest.approx(by_hand, rel=1e-6)
+    assert plank.pre_impact["accepted"] and plank.pre_impact["kinetic_energy"] > 10.0
+    relaxed = simulate_trial(np.zeros(6), crash="none").pre_impact
+    assert 0.0 <= relaxed["kinetic_energy"] < 1e-3
+
+
 def test_airbag_holds_the_torso_that_a_load_limiter_lets_go():
     """A 4 kN shoulder-belt limiter alone lets the torso pitch and the chest travel further;
     the airbag takes over (restraints.md section 5): less pitch and chest excursion, the

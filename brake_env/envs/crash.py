@@ -498,7 +498,8 @@ class BrakeCrashEnv(gym.Env):
     `peak_knee_panel_depth`: every name of `brake_env.simulator.integrator.PEAK_NAMES`; 0
     before impact), `unstable`; after impact the frozen pre-impact
     variables `pre_impact_pedal_force`, `..._heel_distance`, `..._hip_angle`, `..._knee_angle`,
-    `..._ankle_angle` (deg, clinical), `..._hat_com_height`, `..._hip_seat_height`, `..._accepted`,
+    `..._ankle_angle` (deg, clinical), `..._hat_com_height`, `..._achilles_force` (N),
+    `..._hip_seat_height` (m), `..._kinetic_energy` (J), `..._accepted`,
     `..._rejection_reasons`.  On the final step `info["summary"]`: the fields of
     `TrialResult.to_row()` (`u_*` = stimulation at impact), the publication's regression
     prediction `predicted_F_RF/F_CF/F_AJ` for the episode's BF, HD, KA (with

@@ -240,8 +240,9 @@ class BrakePostureEnv(gym.Env):
     `reset`: the context (`target_pedal_force`, `delta_v`, `pulse_duration`).  `step`: the
     reward terms (`reward_crash`, `reward_braking`, `reward_posture`, `reward_unstable`), the
     pre-impact variables (`pre_impact_pedal_force`, `..._heel_distance`, `..._hip_angle`,
-    `..._knee_angle`, `..._ankle_angle` in deg, `..._hat_com_height`, `..._hip_seat_height`,
-    `..._accepted`, `..._rejection_reasons`), the peaks (`peak_F_RF`, `peak_F_AT`, `peak_F_CF`,
+    `..._knee_angle`, `..._ankle_angle` in deg, `..._hat_com_height`, `..._achilles_force` (N),
+    `..._hip_seat_height` (m), `..._kinetic_energy` (J), `..._accepted`,
+    `..._rejection_reasons`), the peaks (`peak_F_RF`, `peak_F_AT`, `peak_F_CF`,
     `peak_F_AJ`, `peak_dorsiflexion` and those of the kinematic checks, `peak_torso_pitch`, ...,
     `peak_knee_panel_depth`: every name of `brake_env.simulator.integrator.PEAK_NAMES`),
     `unstable` and `summary`: the fields of `TrialResult.to_row()`, the

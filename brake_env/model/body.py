@@ -239,8 +239,8 @@ def cholesky_solve(A, b, L, x):
 
 
 @kernel
-def mechanical_energy(q, qd, segments, gravity):
-    """Kinetic + gravitational potential energy (J) of the free body (no springs)."""
+def _posed(q, qd, segments):
+    """Kinematics at (q, qd) in fresh arrays: phi, omega, origin, j_origin, j_phi, bias."""
     phi = np.empty(N_SEGMENTS)
     omega = np.empty(N_SEGMENTS)
     origin = np.empty((N_SEGMENTS, 2))
@@ -249,16 +249,29 @@ def mechanical_energy(q, qd, segments, gravity):
     j_phi = np.empty((N_SEGMENTS, N_COORDS))
     bias = np.empty((N_SEGMENTS, 2))
     kinematics(q, qd, segments, phi, omega, origin, origin_vel, j_origin, j_phi, bias)
+    return phi, omega, origin, j_origin, j_phi, bias
+
+
+@kernel
+def kinetic_energy(q, qd, segments):
+    """Kinetic energy (J) of the body moving with velocities ``qd`` at ``q``: 0.5 qd' M qd."""
+    phi, omega, _, j_origin, j_phi, bias = _posed(q, qd, segments)
     M = np.empty((N_COORDS, N_COORDS))
     Q = np.zeros(N_COORDS)
     mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias, 0.0, 0.0, M, Q,
                          np.empty((2, N_COORDS)))
-    kinetic = 0.5 * (qd @ (M @ qd))
+    return 0.5 * (qd @ (M @ qd))
+
+
+@kernel
+def mechanical_energy(q, qd, segments, gravity):
+    """Kinetic + gravitational potential energy (J) of the free body (no springs)."""
+    phi, _, origin, _, _, _ = _posed(q, qd, segments)
     potential = 0.0
     for s in range(N_SEGMENTS):
         _, cy, _, _ = point_world(s, segments[s, SEG_CX], segments[s, SEG_CY], phi, origin)
         potential += segments[s, SEG_MASS] * gravity * cy
-    return kinetic + potential
+    return kinetic_energy(q, qd, segments) + potential
 
 
 def dynamics(q: np.ndarray, qd: np.ndarray, params: ModelParams | None = None,

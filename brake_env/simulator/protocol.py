@@ -8,7 +8,8 @@
 - **Retractor lock**: at impact the belts' rest lengths become the anchor-to-point distances plus
   the slack (:func:`locked_belt_rest_lengths`).
 - **Pre-impact variables and acceptance**: BF, HD, hip/knee/ankle angles and HAT COM height at
-  impact, and the three acceptance criteria (:func:`rejection_flags`,
+  impact (with F_AT, the hip's height above the seat pan and the body's kinetic energy, which are
+  not criteria), and the three acceptance criteria (:func:`rejection_flags`,
   :func:`pre_impact_variables`).
 - **Outputs**: the running peaks of the crash (:data:`~brake_env.simulator.integrator.PEAK_NAMES`,
   :func:`peak_values`) and the flat result row (:func:`result_row`).
@@ -25,7 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from brake_env._jit import kernel
-from brake_env.model.body import N_COORDS
+from brake_env.model.body import N_COORDS, kinetic_energy, segment_table
 from brake_env.model.cabin import SEAT_PAN, SURF_AX, SURF_AY, SURF_NX, SURF_NY, surface_table
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import INTEGRATION_METHODS, MUSCLE_NAMES, ModelParams
@@ -50,13 +51,15 @@ from brake_env.simulator.integrator import (
 )
 
 PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
-                    "hat_com_height", "achilles_force", "hip_seat_height")
+                    "hat_com_height", "achilles_force", "hip_seat_height", "kinetic_energy")
 """Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
-HAT COM height above the seat bight (m), the braking Achilles tendon force F_AT (N) and the
+HAT COM height above the seat bight (m), the braking Achilles tendon force F_AT (N), the
 height of the hip joint (H-point) above the seat pan's line (m; about 0.05 for a relaxed driver:
-the thigh's posterior offset less the cushion's sink).  The last one is not a criterion of the
-publication: it shows the drivers who pushed themselves up off the seat while the reclining
-trunk kept their HAT COM under the 0.60 m limit."""
+the thigh's posterior offset less the cushion's sink) and the body's kinetic energy relative to
+the vehicle (J; near 0 for the publication's "stable braking postures", 1 J is the whole body
+moving at 0.16 m/s).  The last two are not criteria of the publication: they show the drivers
+who pushed themselves up off the seat while the reclining trunk kept their HAT COM under the
+0.60 m limit, and those still moving when the crash begins (a trunk falling back at impact)."""
 
 REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
 """Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
@@ -99,6 +102,9 @@ class Protocol(NamedTuple):
     max_hat_com_height: float
     seat_pan_line: tuple[float, float, float, float]
     """A point (m) of the seat pan's line and its unit normal into the cabin, vehicle frame."""
+    segments: np.ndarray
+    """The body's segment table (:func:`~brake_env.model.body.segment_table`), for the
+    pre-impact kinetic energy."""
     braking: StepControl
     """Error control before impact."""
     crash: StepControl
@@ -132,6 +138,7 @@ def compile_protocol(params: ModelParams) -> Protocol:
         max_hat_com_height=float(pr.max_hat_com_height),
         seat_pan_line=tuple(float(v) for v in surface_table(params)[
             SEAT_PAN, [SURF_AX, SURF_AY, SURF_NX, SURF_NY]]),
+        segments=segment_table(params),
         braking=StepControl(atol, float(it.rtol), float(it.max_step), float(it.min_step),
                             int(it.max_steps), method),
         crash=StepControl(atol, float(it.rtol), float(it.max_step_crash), float(it.min_step),
@@ -229,6 +236,8 @@ def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) ->
         "hat_com_height": float(diag[D_HAT_HEIGHT]),
         "achilles_force": float(diag[D_F_AT]),
         "hip_seat_height": _hip_seat_height(y, protocol.seat_pan_line),
+        "kinetic_energy": float(kinetic_energy(y[:N_COORDS], y[N_COORDS:2 * N_COORDS],
+                                               protocol.segments)),
         "accepted": flags == 0,
         "rejection_reasons": rejection_reasons(flags),
     }
