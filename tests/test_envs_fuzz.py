@@ -132,11 +132,11 @@ def raw_observation(e, info: dict) -> np.ndarray:
     raw[ACT] = d[D_ACTIVATION:D_ACTIVATION + 6]
     raw[FORCE] = d[D_MUSCLE:D_MUSCLE + 6]
     raw[PEDAL], raw[HD], raw[ACCEL] = d[D_BF], d[D_HD], d[D_ACCEL]
-    # The kernel's clock: braking onset at 2 s, the end of the last step (capped at the end of
-    # the window once done).
+    # The kernel's clock: braking onset at 2 s, the end of the last step (the end of the window
+    # once the episode has run to it).
     t = 2.0 + r.step[0] * DT
-    if r.done[0]:
-        t = min(t, r.t_end[0])
+    if r.done[0] and t >= r.t_end[0] - 1e-8:
+        t = r.t_end[0]
     raw[TIME], raw[TTI], raw[TARGET] = t - 2.0, r.t_impact[0] - t, r.target[0]
     assert raw[TIME] == pytest.approx(info["time"], abs=1e-12)
     assert raw[TTI] == pytest.approx(info["time_to_impact"], abs=1e-12)
@@ -166,11 +166,11 @@ def check_crash_step(e, k: int, tti: float, delay_steps: int, commanded: list[np
                                                      "step size underflow", "too many steps")
         return
     assert not info["unstable"] and terms["unstable"] == 0.0
-    # Clock: k + 1 control steps since onset, the last one shortened to the window's end.
+    # Clock: k + 1 control steps since onset, the last one ending on the window's end (cut
+    # short, or stretched by at most 10 ns rather than followed by a step of a few ns).
     t_end = tti + 0.100 + 0.05
-    t = min((k + 1) * DT, t_end) if term else (k + 1) * DT
-    assert info["time"] == pytest.approx(t, abs=1e-9)
-    assert term == (info["time"] >= t_end - 1e-9)
+    assert term == ((k + 1) * DT >= t_end - 1e-8)
+    assert info["time"] == pytest.approx(t_end if term else (k + 1) * DT, abs=1e-12)
     # Effort of the commanded stimulation; the one reaching the muscles is delay_steps old.
     u = stimulation(commanded[k])
     step_length = info["time"] - k * DT
@@ -344,3 +344,18 @@ def test_nan_or_misshaped_actions_raise_value_error(bad):
         e.reset(seed=0)
         with pytest.raises(ValueError, match="action"):
             e.step(np.array(bad, dtype=np.float64))
+
+
+@pytest.mark.parametrize("tti, steps", [(1e-9, 15), (0.0, 15), (2e-8, 16), (0.005, 16)])
+def test_a_window_ending_nanoseconds_after_a_step_takes_no_extra_step(tti, steps):
+    """The case the fuzzing above found: a crash window that ends 1 ns after a control step's
+    end.  That step ends the episode on the window's end; it is not followed by a 1 ns step.
+    A window 20 ns (or 5 ms) past the step still gets its own last, short step."""
+    e = env("BrakeCrash-v0", neural_delay=0.0)
+    e.reset(seed=0, options={"time_to_impact": tti})
+    term, taken = False, 0
+    while not term and taken < 40:
+        _, _, term, _, info = e.step(np.zeros(6, np.float32))
+        taken += 1
+    assert term and taken == steps and info["summary"]["episode_length"] == steps
+    assert info["time"] == pytest.approx(tti + 0.15, abs=1e-15)

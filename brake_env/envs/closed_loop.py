@@ -58,8 +58,10 @@ from brake_env.simulator.protocol import (
 R_TRACKING, R_CRASH, R_EFFORT, R_BRAKING, R_POSTURE, R_UNSTABLE = range(len(CRASH_TERMS))
 N_TERMS = len(CRASH_TERMS)
 
-END_TOLERANCE = 1e-12
-"""A control interval ending within this (s) of the crash window's end is the last one."""
+END_TOLERANCE = 1e-8
+"""A control interval ending within this (s) of the crash window's end is the last one, and
+ends on it: a window that ends a few ns after a control step (a time to impact of 1e-9 s) gets
+no last step of a few ns."""
 
 # ---- raw observation entries (before scaling); OBS_TIME_TO_IMPACT is dropped when hidden ----
 OBS_Q = 0
@@ -195,11 +197,11 @@ def _observe(i, t, rows, timing, scale, raw, obs):
 
 @kernel
 def episode_time(rows, i, timing):
-    """Trial time (s) of row i: the end of its last control step, capped at the window's end
-    once the episode is done."""
+    """Trial time (s) of row i: the end of its last control step, which is the window's end
+    once the episode has run to it (see :data:`END_TOLERANCE`)."""
     t = timing.t0 + rows.step[i] * timing.dt
-    if rows.done[i]:
-        t = min(t, rows.t_end[i])
+    if rows.done[i] and t >= rows.t_end[i] - END_TOLERANCE:
+        t = rows.t_end[i]
     return t
 
 

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from brake_env._jit import DirectCall
 from brake_env.envs.actions import action_space, to_stimulation
 from brake_env.envs.closed_loop import (
+    END_TOLERANCE,
     N_OBS_RAW,
     N_TERMS,
     OBS_TIME_TO_IMPACT,
@@ -237,7 +238,8 @@ class CrashCore:
         r = self.rows
         t0 = self.timing.t0
         t = t0 + r.step[select] * self.dt
-        return np.where(r.done[select], np.minimum(t, r.t_end[select]), t) - t0
+        t_end = r.t_end[select]
+        return np.where(r.done[select] & (t >= t_end - END_TOLERANCE), t_end, t) - t0
 
     def info_arrays(self, select: np.ndarray | slice) -> dict[str, np.ndarray]:
         """The per-step info entries of the selected rows (indices or a slice), each an array
@@ -273,8 +275,8 @@ class CrashCore:
             info.update(zip(_REWARD_KEYS, self.terms[i].tolist(), strict=True))
         t0 = self.timing.t0
         t = t0 + r.step[i] * self.dt
-        if r.done[i]:
-            t = min(t, r.t_end[i])
+        if r.done[i] and t >= r.t_end[i] - END_TOLERANCE:
+            t = r.t_end[i]
         t = float(t - t0)
         impacted = bool(r.impacted[i])
         d = r.diagnostics[i]
