@@ -120,6 +120,9 @@ ACHILLES_PERCENTILES = (2.0, 98.0)
 TIMED_FORCES = ("F_RF", "F_CF", "F_AJ", "F_AT")
 """Forces of the fidelity section's peak-time table."""
 REBOUND_FORCES = ("F_CF", "F_AJ")
+SETTLED_KINETIC_ENERGY_J = 1.0
+"""A braking posture is at rest at impact when the body's kinetic energy is at most this (J):
+the whole body moving at 0.16 m/s, or the trunk alone turning about the hip at 29 deg/s."""
 PASS_FRACTION = 0.95
 """A kinematic check (and the publication's 60 ms) passes when this fraction of trials meets it."""
 
@@ -185,7 +188,8 @@ KINEMATIC_VARIABLES = (
         "kinetic_energy", "body's kinetic energy at impact (relative to the vehicle)", "J", 1.0,
         "at rest: the publication's accepted trials are \"stable braking postures\"; 1 J is the "
         "whole body moving at 0.16 m/s, or the trunk alone turning about the hip at 29 deg/s",
-        None, (-math.inf, 1.0), "<= 1 J", log_scale=True),
+        None, (-math.inf, SETTLED_KINETIC_ENERGY_J), f"<= {SETTLED_KINETIC_ENERGY_J:g} J",
+        log_scale=True),
 )
 """The crash-kinematics outputs with the ranges of restraints.md sections 2 and 6, and the
 motion of the braking posture when the crash begins."""
@@ -393,11 +397,18 @@ def _finite(values: pd.Series) -> np.ndarray:
     return v[np.isfinite(v)]
 
 
-def calibration_table(trials: pd.DataFrame) -> pd.DataFrame:
+def calibration_table(trials: pd.DataFrame, settled_only: bool = False) -> pd.DataFrame:
     """Table 2 of the publication beside the accepted trials: our mean and SD, the mean's offset
     in target SDs, the SD ratio, and whether the mean lies within 0.5 target SD and the SD within
-    30 % of the target SD."""
+    30 % of the target SD.  ``settled_only``: over the accepted trials at rest at impact (kinetic
+    energy at most :data:`SETTLED_KINETIC_ENERGY_J`; "not recorded" without that column)."""
     data = accepted_trials(trials)
+    if settled_only:
+        if "kinetic_energy" not in data:
+            data = data.iloc[:0, :0]
+        else:
+            data = data.loc[data["kinetic_energy"].to_numpy(dtype=float)
+                            <= SETTLED_KINETIC_ENERGY_J]
     rows = []
     for name, label, unit, mean, sd in CALIBRATION_TARGETS:
         row: dict[str, Any] = {"variable": name, "description": label, "unit": unit,
@@ -516,7 +527,8 @@ def kinematic_summary_table(trials: pd.DataFrame, window: float | None = None) -
 def fidelity_tables(trials: pd.DataFrame,
                     pulse_duration: float = DEFAULT_PULSE_DURATION_S,
                     window: float | None = None) -> dict[str, pd.DataFrame]:
-    """Every table of the Fidelity section, by name: ``calibration``, ``achilles``,
+    """Every table of the Fidelity section, by name: ``calibration`` (and
+    ``calibration_settled``, over the accepted trials at rest at impact), ``achilles``,
     ``peak_times`` (F_RF, F_CF, F_AJ, F_AT, with ``meets_publication``: at least 95 % within
     60 ms), ``rebound``, ``kinematic_checks`` and ``kinematics``."""
     times = peak_time_table(trials, pulse_duration, window)
@@ -526,6 +538,7 @@ def fidelity_tables(trials: pd.DataFrame,
                                   for x in times["within_60ms"].astype(float)]
     return {
         "calibration": calibration_table(trials),
+        "calibration_settled": calibration_table(trials, settled_only=True),
         "achilles": achilles_range(trials),
         "peak_times": times,
         "rebound": rebound_table(trials, pulse_duration),
@@ -943,6 +956,21 @@ def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
     out.append(f"Pass: mean within {MEAN_TOLERANCE_SD:g} target SD and SD within "
                f"{100 * SD_TOLERANCE:.0f} % of the target SD (ratio "
                f"{1 - SD_TOLERANCE:g}-{1 + SD_TOLERANCE:g}).\n")
+    settled = tables["calibration_settled"]
+    if settled["recorded"].any():
+        n_settled = int(settled["n"].dropna().max()) if settled["n"].notna().any() else 0
+        rows = [[f"{r['description']} ({r['unit']})",
+                 f"{_fmt(r['mean'], 3)} ({_fmt(r['sd'], 3)})",
+                 f"{r['offset_sd']:+.2f}" if math.isfinite(r["offset_sd"]) else "–",
+                 _fmt(r["sd_ratio"], 3)]
+                for r in settled.to_dict("records")]
+        out.append(f"The same over the {n_settled} accepted trials at rest at impact (kinetic "
+                   f"energy at most {SETTLED_KINETIC_ENERGY_J:g} J; the publication calls its "
+                   "accepted trials \"stable braking postures\", its criteria do not test it). "
+                   "Not a target, so no verdict: it shows how much of each spread comes from "
+                   "drivers still moving when the crash begins.\n")
+        out.append(_md(["variable", "ours mean (SD)", "mean offset (target SDs)",
+                        "SD ratio (ours / target)"], rows) + "\n")
 
     ach = tables["achilles"]
     lo_t, hi_t = ACHILLES_RANGE_N

@@ -265,6 +265,12 @@ def test_fidelity_tables_by_hand():
     assert _flag(cal.loc["knee_angle", "mean_ok"]) is True
     assert _flag(cal.loc["knee_angle", "sd_ok"]) is False
     assert cal.loc["pedal_force", "mean"] == pytest.approx(597 + 0.25 * 202)
+    # at rest at impact: the first 7 accepted trials (kinetic energy 0.01 J six times, then 1 J)
+    settled = tables["calibration_settled"].set_index("variable")
+    assert list(settled["n"]) == [7] * 5
+    hip = 82 - 0.60 * 11 + 11 * _Z[:7]
+    assert settled.loc["hip_angle", "mean"] == pytest.approx(hip.mean())
+    assert settled.loc["hip_angle", "sd_ratio"] == pytest.approx(hip.std(ddof=1) / 11)
 
     ach = tables["achilles"].set_index("measure")
     assert ach.loc["percentile_2_98", "low"] == pytest.approx(796.0)
@@ -341,9 +347,15 @@ def test_fidelity_section_in_report(reported):
     cal = {r["variable"]: r for r in saved["calibration"]}
     assert cal["knee_angle"]["offset_sd"] == pytest.approx(
         (accepted["knee_angle"].mean() + 76) / 12, rel=1e-9)
+    settled = accepted[accepted["kinetic_energy"] <= 1.0]
+    assert 0 < len(settled) <= len(accepted)
+    cal = {r["variable"]: r for r in saved["calibration_settled"]}
+    assert cal["hip_angle"]["n"] == len(settled)
+    assert cal["hip_angle"]["sd_ratio"] == pytest.approx(settled["hip_angle"].std() / 11,
+                                                         rel=1e-9)
     csv = pd.read_csv(study / "tables" / "fidelity.csv")
-    assert set(csv["section"]) == {"calibration", "achilles", "peak_times", "rebound",
-                                   "kinematic_checks", "kinematics"}
+    assert set(csv["section"]) == {"calibration", "calibration_settled", "achilles",
+                                   "peak_times", "rebound", "kinematic_checks", "kinematics"}
 
 
 def test_fidelity_section_of_an_old_study(tmp_path):
