@@ -133,10 +133,18 @@ def params_for(values: Sequence[float], base: ModelParams | None = None,
     return base.replace(**groups)
 
 
-def braking_statistics(trials: pd.DataFrame) -> dict[str, float]:
+def braking_statistics(trials: pd.DataFrame, max_kinetic_energy: float | None = None
+                       ) -> dict[str, float]:
     """Mean and SD (ddof 1) of the Table 2 variables over the accepted trials, the accepted
-    fraction and the 2nd/98th percentiles of the braking Achilles force."""
-    accepted = trials[trials["accepted"]]
+    fraction and the 2nd/98th percentiles of the braking Achilles force.
+
+    ``max_kinetic_energy`` (J): count as accepted only the trials also at rest at impact (the
+    body's kinetic energy at most this), a stricter protocol than the publication's three
+    criteria, for the question whether its "stable braking postures" can meet Table 2."""
+    keep = trials["accepted"].to_numpy(dtype=bool)
+    if max_kinetic_energy is not None:
+        keep = keep & (trials["kinetic_energy"].to_numpy(dtype=float) <= max_kinetic_energy)
+    accepted = trials[keep]
     out: dict[str, float] = {"accepted_fraction": len(accepted) / max(len(trials), 1)}
     for name in TABLE2:
         out[f"{name}_mean"] = float(accepted[name].mean()) if len(accepted) else math.nan
@@ -162,15 +170,15 @@ def objective_terms(stats: dict[str, float]) -> dict[str, float]:
 
 
 def evaluate(values: Sequence[float], stimulations: np.ndarray, base: ModelParams | None = None,
-             free: Sequence[FreeParameter] = FREE_PARAMETERS, workers: int | None = None
-             ) -> tuple[float, dict[str, float]]:
+             free: Sequence[FreeParameter] = FREE_PARAMETERS, workers: int | None = None,
+             max_kinetic_energy: float | None = None) -> tuple[float, dict[str, float]]:
     """(objective, statistics) of one candidate: braking trials only, on ``stimulations``."""
     try:
         params = params_for(values, base, free)
         trials = simulate_trials(stimulations, params=params, crash="none", workers=workers)
     except (ValueError, RuntimeError) as exc:
         return 1e4, {"error": str(exc)}
-    stats = braking_statistics(trials)
+    stats = braking_statistics(trials, max_kinetic_energy)
     terms = objective_terms(stats)
     return float(sum(terms.values())), {**stats, **{f"misfit_{k}": v for k, v in terms.items()}}
 
@@ -188,9 +196,11 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
               population: int | None = None, sigma0: float = 0.2,
               start: Sequence[float] | None = None,
               free: Sequence[FreeParameter] = FREE_PARAMETERS,
-              workers: int | None = None) -> dict[str, Any]:
+              workers: int | None = None,
+              max_kinetic_energy: float | None = None) -> dict[str, Any]:
     """Run CMA-ES (bounds scaled to [0, 1]) and write ``history.csv`` (one row per evaluation,
     appended as it runs) and ``result.json`` (best values, statistics, settings, run time).
+    ``max_kinetic_energy``: as in :func:`braking_statistics`.
 
     Resumable: evaluations already in ``history.csv`` for the same settings are replayed into
     the optimiser instead of being simulated again."""
@@ -204,6 +214,8 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
                 "population": population, "sigma0": sigma0,
                 "free": [p.name for p in free],
                 "start": list(start) if start is not None else [p.default for p in free]}
+    if max_kinetic_energy is not None:
+        settings["max_kinetic_energy"] = max_kinetic_energy
     history_path = out / "history.csv"
     done: dict[tuple[float, ...], float] = {}
     settings_path = out / "settings.json"
@@ -233,7 +245,8 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
             if key in done:
                 score, stats = done[key], {}
             else:
-                score, stats = evaluate(values, stimulations, free=free, workers=workers)
+                score, stats = evaluate(values, stimulations, free=free, workers=workers,
+                                        max_kinetic_energy=max_kinetic_energy)
                 row = {p.name: float(v) for p, v in zip(free, values, strict=True)}
                 row.update({"objective": score, **{k: v for k, v in stats.items()
                                                     if isinstance(v, float)}})
@@ -246,7 +259,8 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
         es.tell(candidates, scores)
     best_values = best[1]
     if not best[2]:
-        _, best_stats = evaluate(best_values, stimulations, free=free, workers=workers)
+        _, best_stats = evaluate(best_values, stimulations, free=free, workers=workers,
+                                 max_kinetic_energy=max_kinetic_energy)
     else:
         best_stats = best[2]
     result = {"objective": best[0],
@@ -259,7 +273,8 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
 
 def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
                 relative_step: float = 0.05, free: Sequence[FreeParameter] = FREE_PARAMETERS,
-                workers: int | None = None) -> pd.DataFrame:
+                workers: int | None = None, max_kinetic_energy: float | None = None
+                ) -> pd.DataFrame:
     """Central finite differences of every braking statistic with respect to every free
     parameter, at ``values`` (step: ``relative_step`` of each parameter's range), with common
     random numbers.  Rows: parameters; columns: d(statistic)/d(parameter) in their units."""
@@ -271,8 +286,10 @@ def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
         down = up.copy()
         up[k] = min(up[k] + h, p.high)
         down[k] = max(down[k] - h, p.low)
-        _, s_up = evaluate(up, stimulations, free=free, workers=workers)
-        _, s_down = evaluate(down, stimulations, free=free, workers=workers)
+        _, s_up = evaluate(up, stimulations, free=free, workers=workers,
+                           max_kinetic_energy=max_kinetic_energy)
+        _, s_down = evaluate(down, stimulations, free=free, workers=workers,
+                             max_kinetic_energy=max_kinetic_energy)
         rows[p.name] = {name: (s_up[name] - s_down[name]) / (up[k] - down[k])
                         for name in s_up if name in s_down and not name.startswith("misfit")
                         and isinstance(s_up[name], float)}

@@ -237,24 +237,26 @@ def _shade_ranges(ax: Any, values: np.ndarray, check: tuple[float, float] | None
                   band: tuple[float, float] | None, log_scale: bool = False) -> None:
     """Histogram of ``values`` with the check range (green) and literature band (orange,
     hatched) shaded; the x limits take in the data and every finite range end.  ``log_scale``:
-    logarithmic bins and axis over the positive values (a quantity spread over decades)."""
-    if log_scale:
-        values = values[values > 0]
-        if len(values) and np.ptp(values) > 0:
-            ends = [e for r in (check, band) if r is not None for e in r
-                    if math.isfinite(e) and e > 0]
-            lo = min([float(values.min())] + ends) / 1.5
-            hi = max([float(values.max())] + ends) * 1.5
-            if check is not None:
-                ax.axvspan(max(check[0], lo), min(check[1], hi), color=CHECK_COLOR, alpha=0.18,
-                           lw=0)
-            ax.hist(values, bins=np.geomspace(values.min(), values.max(), MAX_BINS + 1),
-                    color="C0", alpha=0.8)
-            ax.axvline(float(np.median(values)), color="0.15", ls="--", lw=1.0)
-            ax.set_xscale("log")
-            ax.set_xlim(lo, hi)
-            ax.grid(True, alpha=0.3)
-            return
+    logarithmic bins and axis over the positive values (a quantity spread over decades; linear
+    when fewer than two distinct positive values remain)."""
+    positive = values[values > 0]
+    if log_scale and len(positive) and np.ptp(positive) > 0:
+        ends = [e for r in (check, band) if r is not None for e in r
+                if math.isfinite(e) and e > 0]
+        lo = min([float(positive.min())] + ends) / 1.5
+        hi = max([float(positive.max())] + ends) * 1.5
+        if check is not None:
+            ax.axvspan(max(check[0], lo), min(check[1], hi), color=CHECK_COLOR, alpha=0.18, lw=0)
+        if band is not None:
+            ax.axvspan(max(band[0], lo), min(band[1], hi), facecolor="none",
+                       edgecolor=BAND_COLOR, hatch="///", lw=0.8, alpha=0.9)
+        ax.hist(positive, bins=np.geomspace(positive.min(), positive.max(), MAX_BINS + 1),
+                color="C0", alpha=0.8)
+        ax.axvline(float(np.median(positive)), color="0.15", ls="--", lw=1.0)
+        ax.set_xscale("log")
+        ax.set_xlim(lo, hi)
+        ax.grid(True, alpha=0.3)
+        return
     ends = [e for r in (check, band) if r is not None for e in r if math.isfinite(e)]
     if check is not None and not math.isfinite(check[0]) and len(values) and values.min() >= 0:
         ends.append(0.0)  # a non-negative quantity below a one-sided bound: show from 0

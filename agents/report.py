@@ -401,7 +401,8 @@ def calibration_table(trials: pd.DataFrame, settled_only: bool = False) -> pd.Da
     """Table 2 of the publication beside the accepted trials: our mean and SD, the mean's offset
     in target SDs, the SD ratio, and whether the mean lies within 0.5 target SD and the SD within
     30 % of the target SD.  ``settled_only``: over the accepted trials at rest at impact (kinetic
-    energy at most :data:`SETTLED_KINETIC_ENERGY_J`; "not recorded" without that column)."""
+    energy at most :data:`SETTLED_KINETIC_ENERGY_J`; "not recorded" without that column), with
+    no verdict (``mean_ok``, ``sd_ok`` and ``passed`` empty): not a target."""
     data = accepted_trials(trials)
     if settled_only:
         if "kinetic_energy" not in data:
@@ -420,9 +421,10 @@ def calibration_table(trials: pd.DataFrame, settled_only: bool = False) -> pd.Da
             ratio = d["sd"] / sd
             mean_ok = bool(abs(offset) <= MEAN_TOLERANCE_SD) if math.isfinite(offset) else None
             sd_ok = bool(abs(ratio - 1.0) <= SD_TOLERANCE) if math.isfinite(ratio) else None
-            row.update(n=d["n"], mean=d["mean"], sd=d["sd"], offset_sd=offset, sd_ratio=ratio,
-                       mean_ok=mean_ok, sd_ok=sd_ok,
-                       passed=None if mean_ok is None or sd_ok is None else mean_ok and sd_ok)
+            row.update(n=d["n"], mean=d["mean"], sd=d["sd"], offset_sd=offset, sd_ratio=ratio)
+            if not settled_only:   # the targets apply to the publication's protocol only
+                row.update(mean_ok=mean_ok, sd_ok=sd_ok, passed=None if mean_ok is None
+                           or sd_ok is None else mean_ok and sd_ok)
         rows.append(row)
     cols = ["variable", "description", "unit", "recorded", "n", "target_mean", "target_sd",
             "mean", "sd", "offset_sd", "sd_ratio", "mean_ok", "sd_ok", "passed"]

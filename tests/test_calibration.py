@@ -36,6 +36,26 @@ def test_objective_terms_by_hand():
     assert cal.objective_terms(stats)["pedal_force_mean"] == 1e3
 
 
+def test_braking_statistics_by_hand_and_at_rest_only():
+    """Table 2 statistics over the accepted trials; with ``max_kinetic_energy`` over those also
+    at rest at impact (the accepted fraction counts only them)."""
+    trials = pd.DataFrame({name: [mean, mean + sd, mean + 2 * sd, 0.0]
+                           for name, (mean, sd) in cal.TABLE2.items()})
+    trials["accepted"] = [True, True, True, False]
+    trials["achilles_force"] = [100.0, 200.0, 300.0, 400.0]
+    trials["kinetic_energy"] = [0.01, 0.5, 20.0, 0.0]
+    every = cal.braking_statistics(trials)
+    assert every["accepted_fraction"] == 0.75
+    at_rest = cal.braking_statistics(trials, max_kinetic_energy=1.0)
+    assert at_rest["accepted_fraction"] == 0.5
+    for name, (mean, sd) in cal.TABLE2.items():
+        assert every[f"{name}_mean"] == pytest.approx(mean + sd)
+        assert every[f"{name}_sd"] == pytest.approx(sd)
+        assert at_rest[f"{name}_mean"] == pytest.approx(mean + 0.5 * sd)
+        assert at_rest[f"{name}_sd"] == pytest.approx(sd / math.sqrt(2.0))
+    assert at_rest["achilles_force_p98"] == pytest.approx(198.0)
+
+
 def test_free_parameters_are_unpublished_and_applied_to_the_record():
     names = {p.name for p in cal.FREE_PARAMETERS}
     assert names == {"seat_bight_x", "seat_bight_y", "seat_pan_angle_deg",
@@ -103,17 +123,24 @@ def test_sensitivity_has_a_row_per_parameter():
     assert np.isfinite(table.loc["ankle_reference_deg", "ankle_angle_mean"])
 
 
-def test_round4_script_calibrates_the_toepan_angle_too(tmp_path):
+def test_script_calibrates_the_toepan_angle_and_counts_trials_at_rest(tmp_path):
+    """Rounds 4 and 5 of run_calibration.py, reduced: the toepan angle free as well, and
+    (``--at-rest``) only the accepted trials at rest at impact counted."""
     root = Path(__file__).resolve().parents[1]
-    subprocess.run([sys.executable, str(root / "experiments/calibration/run_calibration.py"),
-                    "--out", str(tmp_path), "--trials", "8", "--evaluations", "4",
-                    "--start", "defaults", "--toepan-angle", "--no-sensitivity"],
-                   check=True, cwd=root, capture_output=True, text=True)
-    result = json.loads((tmp_path / "result.json").read_text())
-    assert result["settings"]["free"][-1] == "toepan_angle_deg"
-    assert result["settings"]["start"][-1] == ModelParams().cabin.toepan_angle_deg
-    assert 30.0 <= result["values"]["toepan_angle_deg"] <= 65.0
-    assert "| toepan_angle_deg (deg) |" in (tmp_path / "report.md").read_text()
+    script = str(root / "experiments/calibration/run_calibration.py")
+    common = ["--trials", "8", "--evaluations", "4", "--start", "defaults", "--toepan-angle",
+              "--no-sensitivity"]
+    for out, extra in ((tmp_path / "round4", []), (tmp_path / "round5", ["--at-rest"])):
+        subprocess.run([sys.executable, script, "--out", str(out), *common, *extra],
+                       check=True, cwd=root, capture_output=True, text=True)
+        result = json.loads((out / "result.json").read_text())
+        assert result["settings"]["free"][-1] == "toepan_angle_deg"
+        assert result["settings"]["start"][-1] == ModelParams().cabin.toepan_angle_deg
+        assert 30.0 <= result["values"]["toepan_angle_deg"] <= 65.0
+        report = (out / "report.md").read_text()
+        assert "| toepan_angle_deg (deg) |" in report
+        assert ("at rest at impact" in report) == bool(extra)
+        assert result["settings"].get("max_kinetic_energy") == (1.0 if extra else None)
 
 
 def test_held_out_check_uses_the_runs_own_free_parameters(tmp_path):

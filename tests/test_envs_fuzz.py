@@ -30,6 +30,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import brake_env.envs  # noqa: F401
+from brake_env.envs.closed_loop import END_TOLERANCE
 from brake_env.simulator.derivative import (
     D_ACCEL,
     D_ACTIVATION,
@@ -135,7 +136,7 @@ def raw_observation(e, info: dict) -> np.ndarray:
     # The kernel's clock: braking onset at 2 s, the end of the last step (the end of the window
     # once the episode has run to it).
     t = 2.0 + r.step[0] * DT
-    if r.done[0] and t >= r.t_end[0] - 1e-8:
+    if r.done[0] and t >= r.t_end[0] - END_TOLERANCE:
         t = r.t_end[0]
     raw[TIME], raw[TTI], raw[TARGET] = t - 2.0, r.t_impact[0] - t, r.target[0]
     assert raw[TIME] == pytest.approx(info["time"], abs=1e-12)
@@ -169,7 +170,7 @@ def check_crash_step(e, k: int, tti: float, delay_steps: int, commanded: list[np
     # Clock: k + 1 control steps since onset, the last one ending on the window's end (cut
     # short, or stretched by at most 10 ns rather than followed by a step of a few ns).
     t_end = tti + 0.100 + 0.05
-    assert term == ((k + 1) * DT >= t_end - 1e-8)
+    assert term == ((k + 1) * DT >= t_end - END_TOLERANCE)
     assert info["time"] == pytest.approx(t_end if term else (k + 1) * DT, abs=1e-12)
     # Effort of the commanded stimulation; the one reaching the muscles is delay_steps old.
     u = stimulation(commanded[k])

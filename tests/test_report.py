@@ -271,6 +271,7 @@ def test_fidelity_tables_by_hand():
     hip = 82 - 0.60 * 11 + 11 * _Z[:7]
     assert settled.loc["hip_angle", "mean"] == pytest.approx(hip.mean())
     assert settled.loc["hip_angle", "sd_ratio"] == pytest.approx(hip.std(ddof=1) / 11)
+    assert settled["passed"].isna().all() and settled["mean_ok"].isna().all()   # no verdict
 
     ach = tables["achilles"].set_index("measure")
     assert ach.loc["percentile_2_98", "low"] == pytest.approx(796.0)

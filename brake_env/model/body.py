@@ -253,9 +253,7 @@ def _posed(q, qd, segments):
 
 
 @kernel
-def kinetic_energy(q, qd, segments):
-    """Kinetic energy (J) of the body moving with velocities ``qd`` at ``q``: 0.5 qd' M qd."""
-    phi, omega, _, j_origin, j_phi, bias = _posed(q, qd, segments)
+def _kinetic(qd, segments, phi, omega, j_origin, j_phi, bias):
     M = np.empty((N_COORDS, N_COORDS))
     Q = np.zeros(N_COORDS)
     mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias, 0.0, 0.0, M, Q,
@@ -264,14 +262,21 @@ def kinetic_energy(q, qd, segments):
 
 
 @kernel
+def kinetic_energy(q, qd, segments):
+    """Kinetic energy (J) of the body moving with velocities ``qd`` at ``q``: 0.5 qd' M qd."""
+    phi, omega, _, j_origin, j_phi, bias = _posed(q, qd, segments)
+    return _kinetic(qd, segments, phi, omega, j_origin, j_phi, bias)
+
+
+@kernel
 def mechanical_energy(q, qd, segments, gravity):
     """Kinetic + gravitational potential energy (J) of the free body (no springs)."""
-    phi, _, origin, _, _, _ = _posed(q, qd, segments)
+    phi, omega, origin, j_origin, j_phi, bias = _posed(q, qd, segments)
     potential = 0.0
     for s in range(N_SEGMENTS):
         _, cy, _, _ = point_world(s, segments[s, SEG_CX], segments[s, SEG_CY], phi, origin)
         potential += segments[s, SEG_MASS] * gravity * cy
-    return kinetic_energy(q, qd, segments) + potential
+    return _kinetic(qd, segments, phi, omega, j_origin, j_phi, bias) + potential
 
 
 def dynamics(q: np.ndarray, qd: np.ndarray, params: ModelParams | None = None,

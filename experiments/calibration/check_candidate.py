@@ -5,6 +5,8 @@ numbers): Table 2 and the Achilles force range over larger braking-only studies,
         [--seeds 100 101]
 
 Writes ``check.json`` and ``check.md`` into the run folder (about 5 s per 2000 sets on 2 cores).
+The parameters not calibrated are today's defaults, so the check measures the run's values on
+today's model: its parameter hash is printed with the result.
 """
 
 from __future__ import annotations
@@ -31,12 +33,14 @@ def check(run: Path, n: int, seeds: list[int]) -> dict:
     result = json.loads((run / "result.json").read_text())
     free = free_parameters_named(result["settings"]["free"])
     params = params_for([result["values"][p.name] for p in free], free=free)
-    out = {"run": str(run), "n": n, "params_hash": params.hash, "studies": {}}
+    out = {"run": str(run), "n": n, "params_hash": params.hash,
+           "max_kinetic_energy": result["settings"].get("max_kinetic_energy"), "studies": {}}
     t0 = time.perf_counter()
     for seed in seeds:
         stimulations = np.random.default_rng(seed).uniform(0.0, 1.0, (n, 6))
         out["studies"][str(seed)] = braking_statistics(
-            simulate_trials(stimulations, params=params, crash="none"))
+            simulate_trials(stimulations, params=params, crash="none"),
+            result["settings"].get("max_kinetic_energy"))
     out["wall_time_s"] = time.perf_counter() - t0
     return out
 
@@ -44,7 +48,10 @@ def check(run: Path, n: int, seeds: list[int]) -> dict:
 def markdown(out: dict) -> str:
     lines = [f"# Held-out check of `{out['run']}`", "",
              f"{out['n']} fresh random stimulation sets per seed, braking only (params hash "
-             f"`{out['params_hash']}`), {out['wall_time_s']:.0f} s.", "",
+             f"`{out['params_hash']}`), {out['wall_time_s']:.0f} s"
+             + ("." if out["max_kinetic_energy"] is None else
+                f"; accepted trials counted only at rest at impact (kinetic energy at most "
+                f"{out['max_kinetic_energy']:g} J)."), "",
              "| seed | accepted | " + " | ".join(f"{k} mean off (SDs) / SD ratio" for k in TABLE2)
              + " | Achilles force p02-p98 (N) |",
              "| --- | --- |" + " --- |" * (len(TABLE2) + 1)]
@@ -65,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
     args = parser.parse_args(argv)
     out = check(args.run, args.n, args.seeds)
-    (args.run / "check.json").write_text(json.dumps(out, indent=2))
+    (args.run / "check.json").write_text(json.dumps(out, indent=2) + "\n")
     (args.run / "check.md").write_text(markdown(out))
     print(markdown(out))
     return 0

@@ -3,6 +3,7 @@
 
     python experiments/calibration/run_calibration.py [--out experiments/calibration/run]
         [--trials 400] [--evaluations 250] [--seed 0] [--start probe|defaults] [--toepan-angle]
+        [--at-rest] [--sigma0 S]
 
 Resumable (rerun the same command). Outputs: ``history.csv`` (every evaluation), ``result.json``
 (the best parameters and their statistics, run time), ``sensitivity.csv`` and ``report.md``.
@@ -27,6 +28,7 @@ from agents.calibration import (
     calibrate,
     sensitivity,
 )
+from agents.report import SETTLED_KINETIC_ENERGY_J
 
 PROBE_START = (-0.84, 0.17, 14.04, 25.03, 0.185, 90.0, 0.18)
 """First round's start: SPEC's cabin with the seat 4 cm forward, the back points 9.5 cm deeper
@@ -55,7 +57,10 @@ def write_report(out: Path, result: dict, table, free=FREE_PARAMETERS) -> None:
     for p in free:
         lines.append(f"| {p.name} ({p.unit}) | {result['values'][p.name]:.4g} | "
                      f"{p.low:g} to {p.high:g} | {p.default:g} |")
-    lines += ["", "## Targets (Table 2, accepted trials) against achieved", "",
+    at_rest = result["settings"].get("max_kinetic_energy")
+    population = ("accepted trials" if at_rest is None else
+                  f"accepted trials at rest at impact, kinetic energy at most {at_rest:g} J")
+    lines += ["", f"## Targets (Table 2, {population}) against achieved", "",
               "| variable | target mean (SD) | achieved mean (SD) | mean off by (target SDs) | "
               "SD ratio |", "| --- | --- | --- | --- | --- |"]
     for name, (mean, sd) in TABLE2.items():
@@ -92,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
                              "round after a model change)")
     parser.add_argument("--toepan-angle", action="store_true",
                         help="also calibrate the toepan angle (round 4; it starts at 45 deg)")
+    parser.add_argument("--at-rest", action="store_true",
+                        help="count as accepted only the trials also at rest at impact (kinetic "
+                             "energy at most 1 J): a stricter protocol than the publication's")
     parser.add_argument("--sigma0", type=float, default=None,
                         help="CMA-ES's initial step in the unit box (default 0.2 from the probe "
                              "point, 0.08 from the defaults)")
@@ -103,16 +111,19 @@ def main(argv: list[str] | None = None) -> int:
         start = list(PROBE_START) + [p.default for p in free[len(PROBE_START):]]
     else:
         start = _current_values(free)
-    sigma0 = args.sigma0 or (0.2 if args.start == "probe" else 0.08)
+    sigma0 = args.sigma0 if args.sigma0 is not None else 0.2 if args.start == "probe" else 0.08
+    at_rest = SETTLED_KINETIC_ENERGY_J if args.at_rest else None
     result = calibrate(out, n_trials=args.trials, seed=args.seed,
-                       max_evaluations=args.evaluations, start=start, sigma0=sigma0, free=free)
+                       max_evaluations=args.evaluations, start=start, sigma0=sigma0, free=free,
+                       max_kinetic_energy=at_rest)
     values = [result["values"][p.name] for p in free]
     if args.no_sensitivity:
         import pandas as pd
 
         table = pd.DataFrame()
     else:
-        table = sensitivity(values, n_trials=args.trials, seed=args.seed, free=free)
+        table = sensitivity(values, n_trials=args.trials, seed=args.seed, free=free,
+                            max_kinetic_energy=at_rest)
         table.to_csv(out / "sensitivity.csv")
     result["total_wall_time_s"] = time.perf_counter() - t0
     (out / "result.json").write_text(json.dumps(result, indent=2))
