@@ -59,7 +59,7 @@ the thigh's posterior offset less the cushion's sink) and the body's kinetic ene
 the vehicle (J; near 0 for the publication's "stable braking postures", 1 J is the whole body
 moving at 0.16 m/s).  The last two are not criteria of the publication: they show the drivers
 who pushed themselves up off the seat while the reclining trunk kept their HAT COM under the
-0.60 m limit, and those still moving when the crash begins (a trunk falling back at impact)."""
+0.60 m limit, and those still moving when the crash begins (the pelvis still rising)."""
 
 REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
 """Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
