@@ -289,9 +289,7 @@ def dynamics(q: np.ndarray, qd: np.ndarray, params: ModelParams | None = None,
     segments = segment_table(params or ModelParams())
     q = np.ascontiguousarray(q, dtype=np.float64)
     qd = np.ascontiguousarray(qd, dtype=np.float64)
-    buffers = _kinematic_buffers()
-    kinematics(q, qd, segments, *buffers)
-    phi, omega, _, _, j_origin, j_phi, bias = buffers
+    phi, omega, _, j_origin, j_phi, bias = _posed(q, qd, segments)
     M = np.empty((N_COORDS, N_COORDS))
     f = np.zeros(N_COORDS)
     gravity = (params or ModelParams()).body.gravity
@@ -300,20 +298,13 @@ def dynamics(q: np.ndarray, qd: np.ndarray, params: ModelParams | None = None,
     return M, f
 
 
-def _kinematic_buffers() -> tuple[np.ndarray, ...]:
-    return (np.empty(N_SEGMENTS), np.empty(N_SEGMENTS), np.empty((N_SEGMENTS, 2)),
-            np.empty((N_SEGMENTS, 2)), np.empty((N_SEGMENTS, 2, N_COORDS)),
-            np.empty((N_SEGMENTS, N_COORDS)), np.empty((N_SEGMENTS, 2)))
-
-
 def segment_points(q: np.ndarray, params: ModelParams | None = None) -> dict[str, np.ndarray]:
     """World positions (m) of the joints and landmarks for drawing and geometric checks:
     hip, shoulder, knees, ankles, heels, toes and segment centres of mass."""
     params = params or ModelParams()
     segments = segment_table(params)
-    buffers = _kinematic_buffers()
-    kinematics(np.asarray(q, dtype=np.float64), np.zeros(N_COORDS), segments, *buffers)
-    phi, _, origin = buffers[0], buffers[1], buffers[2]
+    phi, _, origin, _, _, _ = _posed(np.ascontiguousarray(q, dtype=np.float64), np.zeros(N_COORDS),
+                                     segments)
     b = params.body
 
     def at(s: int, lx: float, ly: float) -> np.ndarray:
