@@ -298,5 +298,4 @@ def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
 
 __all__ = ["ACHILLES_RANGE", "FREE_PARAMETERS", "TABLE2", "TOEPAN_ANGLE", "FreeParameter",
            "braking_statistics", "calibrate", "evaluate", "free_parameters_named",
-           "objective_terms", "params_for",
-           "sensitivity"]
+           "objective_terms", "params_for", "sensitivity"]
