@@ -46,6 +46,11 @@ ACHILLES_RANGE = (800.0, 3000.0)
 MIN_ACCEPTED_FRACTION = 0.3
 """Below this accepted fraction a candidate is penalised (the statistics become noise)."""
 
+MIN_THIGH_CONTACT = 15
+"""The seated fit of issue 8 (thighs on the seat pan): in the settled relaxed posture at least
+this many of each thigh's 30 seat-pan elements press on the pan, as ``tests/test_seated.py``
+asserts for the defaults (the knee end may lift off near the pan's front edge)."""
+
 
 @dataclass(frozen=True)
 class FreeParameter:
@@ -153,6 +158,35 @@ def braking_statistics(trials: pd.DataFrame, max_kinetic_energy: float | None = 
     out["achilles_force_p02"] = float(np.percentile(force, 2)) if len(force) else math.nan
     out["achilles_force_p98"] = float(np.percentile(force, 98)) if len(force) else math.nan
     return out
+
+
+def thighs_on_seat_pan(params: ModelParams) -> tuple[int, int]:
+    """(right, left) number of thigh elements that press on the seat pan in the settled relaxed
+    posture (``seated_state``), from the element table and the seat pan's contact law."""
+    from brake_env.model.body import body_points
+    from brake_env.model.cabin import SEAT_PAN, surface_table
+    from brake_env.model.contacts import (
+        EL_LX,
+        EL_SEG,
+        SEG_THIGH_L,
+        SEG_THIGH_R,
+        element_table,
+        surface_contact,
+    )
+    from brake_env.simulator.seated import seated_state
+
+    c = params.contacts
+    elements = element_table(params)
+    surfaces = surface_table(params)
+    points = body_points(seated_state(params)[:9], elements[:, EL_SEG:EL_LX + 2], params)
+    counts = {SEG_THIGH_R: 0, SEG_THIGH_L: 0}
+    for e, (x, y) in enumerate(points):
+        seg = int(elements[e, EL_SEG])
+        if seg in counts and surface_contact(x, y, 0.0, 0.0, elements, e, surfaces, SEAT_PAN,
+                                             c.friction, c.friction_velocity,
+                                             c.velocity_smoothing)[2] > 0.0:
+            counts[seg] += 1
+    return counts[SEG_THIGH_R], counts[SEG_THIGH_L]
 
 
 def objective_terms(stats: dict[str, float]) -> dict[str, float]:

@@ -434,6 +434,20 @@ def test_settled_posture_touches_every_surface_as_intended(seated):
         assert sum(p > 0.0 for p in thigh) >= 15, (seg, np.round(thigh, 4), msg)
 
 
+def test_thigh_count_of_the_calibration_matches_the_independent_model(seated):
+    """``agents.calibration.thighs_on_seat_pan`` (the calibration's seated fit, from the code's
+    kinematics and contact law) counts the same thigh elements on the seat pan as the
+    independent kinematics here."""
+    from agents.calibration import MIN_THIGH_CONTACT, thighs_on_seat_pan
+
+    params, y, _ = seated
+    _, _, pens = external_forces(y)
+    counts = tuple(sum(p > 0.0 for s, law, name, p in pens if s == seg and law == "thigh")
+                   for seg in (1, 4))
+    assert thighs_on_seat_pan(params) == counts
+    assert min(counts) >= MIN_THIGH_CONTACT
+
+
 def test_max_penetration_diagnostic_is_the_deepest_element(seated):
     """``max_penetration`` (the crash's penetration check) is the deepest element in any surface
     it acts against, within the surface's extent: here the thighs' hip ends in the seat pan."""

@@ -298,6 +298,19 @@ def dynamics(q: np.ndarray, qd: np.ndarray, params: ModelParams | None = None,
     return M, f
 
 
+def body_points(q: np.ndarray, segments_and_points: np.ndarray,
+                params: ModelParams | None = None) -> np.ndarray:
+    """World positions (n, 2) (m) of body points given as rows (segment index, x, y) in their
+    segment's frame (m), e.g. the first three columns of the contact element table."""
+    segments = segment_table(params or ModelParams())
+    phi, _, origin, _, _, _ = _posed(np.ascontiguousarray(q, dtype=np.float64), np.zeros(N_COORDS),
+                                     segments)
+    out = np.empty((len(segments_and_points), 2))
+    for k, (s, lx, ly) in enumerate(segments_and_points):
+        out[k] = point_world(int(s), lx, ly, phi, origin)[:2]
+    return out
+
+
 def segment_points(q: np.ndarray, params: ModelParams | None = None) -> dict[str, np.ndarray]:
     """World positions (m) of the joints and landmarks for drawing and geometric checks:
     hip, shoulder, knees, ankles, heels, toes and segment centres of mass."""

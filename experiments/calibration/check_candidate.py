@@ -7,6 +7,11 @@ numbers): Table 2 and the Achilles force range over larger braking-only studies,
 Writes ``check.json`` and ``check.md`` into the run folder (about 5 s per 2000 sets on 2 cores).
 The parameters not calibrated are today's defaults, so the check measures the run's values on
 today's model: its parameter hash is printed with the result.
+
+``--seated-fit`` checks instead the run's best evaluation (lowest objective in ``history.csv``)
+whose settled relaxed posture also keeps at least ``MIN_THIGH_CONTACT`` elements of each thigh
+on the seat pan (the seated fit that the suite asserts for the defaults), and writes
+``check_seated_fit.json`` and ``check_seated_fit.md``.
 """
 
 from __future__ import annotations
@@ -18,22 +23,48 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from agents.calibration import (
     ACHILLES_RANGE,
+    MIN_THIGH_CONTACT,
     TABLE2,
     braking_statistics,
     free_parameters_named,
     params_for,
+    thighs_on_seat_pan,
 )
 from brake_env.simulator.trial import simulate_trials
 
 
-def check(run: Path, n: int, seeds: list[int]) -> dict:
+def seated_fit_candidate(run: Path, free: tuple) -> tuple[dict[str, float], dict]:
+    """The lowest-objective evaluation of the run whose relaxed posture has at least
+    ``MIN_THIGH_CONTACT`` thigh elements on the seat pan on each side: (values, selection)."""
+    history = pd.read_csv(run / "history.csv").sort_values("objective", kind="stable")
+    for rank, (_, row) in enumerate(history.iterrows(), start=1):
+        values = {p.name: float(row[p.name]) for p in free}
+        thighs = thighs_on_seat_pan(params_for([values[p.name] for p in free], free=free))
+        if min(thighs) >= MIN_THIGH_CONTACT:
+            return values, {"rule": f"lowest objective with at least {MIN_THIGH_CONTACT} "
+                                    "elements of each thigh on the seat pan at rest",
+                            "rank": rank, "objective": float(row["objective"]),
+                            "thigh_elements_on_seat_pan": list(thighs)}
+    raise SystemExit(f"no evaluation in {run / 'history.csv'} meets the seated fit")
+
+
+def check(run: Path, n: int, seeds: list[int], seated_fit: bool = False) -> dict:
     result = json.loads((run / "result.json").read_text())
     free = free_parameters_named(result["settings"]["free"])
-    params = params_for([result["values"][p.name] for p in free], free=free)
-    out = {"run": str(run), "n": n, "params_hash": params.hash,
+    if seated_fit:
+        values, selection = seated_fit_candidate(run, free)
+        params = params_for([values[p.name] for p in free], free=free)
+    else:
+        values = result["values"]
+        params = params_for([values[p.name] for p in free], free=free)
+        selection = {"rule": "best objective", "rank": 1, "objective": result["objective"],
+                     "thigh_elements_on_seat_pan": list(thighs_on_seat_pan(params))}
+    out = {"run": str(run), "n": n, "params_hash": params.hash, "values": values,
+           "selection": selection,
            "max_kinetic_energy": result["settings"].get("max_kinetic_energy"), "studies": {}}
     t0 = time.perf_counter()
     for seed in seeds:
@@ -46,7 +77,13 @@ def check(run: Path, n: int, seeds: list[int]) -> dict:
 
 
 def markdown(out: dict) -> str:
+    sel = out["selection"]
+    values = ", ".join(f"{k} {v:.4g}" for k, v in out["values"].items())
     lines = [f"# Held-out check of `{out['run']}`", "",
+             f"Candidate: {sel['rule']} (number {sel['rank']} of the run's evaluations by "
+             f"objective, {sel['objective']:.3f}; thigh elements on the seat pan at rest, "
+             f"right/left: {sel['thigh_elements_on_seat_pan'][0]}/"
+             f"{sel['thigh_elements_on_seat_pan'][1]} of 30): {values}.", "",
              f"{out['n']} fresh random stimulation sets per seed, braking only (params hash "
              f"`{out['params_hash']}`), {out['wall_time_s']:.0f} s"
              + ("." if out["max_kinetic_energy"] is None else
@@ -70,10 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path, help="a calibration run folder (with result.json)")
     parser.add_argument("--n", type=int, default=2000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
+    parser.add_argument("--seated-fit", action="store_true",
+                        help="check the best evaluation that also keeps the thighs on the seat pan")
     args = parser.parse_args(argv)
-    out = check(args.run, args.n, args.seeds)
-    (args.run / "check.json").write_text(json.dumps(out, indent=2) + "\n")
-    (args.run / "check.md").write_text(markdown(out))
+    out = check(args.run, args.n, args.seeds, args.seated_fit)
+    name = "check_seated_fit" if args.seated_fit else "check"
+    (args.run / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
+    (args.run / f"{name}.md").write_text(markdown(out))
     print(markdown(out))
     return 0
 
