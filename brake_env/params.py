@@ -141,7 +141,7 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_reference_deg: float = 86.9
+    ankle_reference_deg: float = 86.7
     """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
     ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
     (SPEC section 2's switch) measures from a foot in line with the shank; 0 takes the table
@@ -211,10 +211,10 @@ class ContactParams:
     """Posterior offset of the thigh elements from the thigh axis (m)."""
     thigh_stiffness: float = 657.12
     thigh_damping: float = 57.92
-    back_points: tuple[tuple[float, float], ...] = ((-0.198, 0.08), (-0.208, 0.40))
+    back_points: tuple[tuple[float, float], ...] = ((-0.194, 0.08), (-0.204, 0.40))
     """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
     4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
-    calibration (experiments/calibration) moved both 10.8 cm deeper."""
+    calibration (experiments/calibration) moved both 10.4 cm deeper."""
     upper_back_height: float = 0.48
     """[default added, SPEC section 10] Height (m, along the trunk from the hip) of one more
     back element, at the shoulder blades, on the line through the two back points and
@@ -223,9 +223,10 @@ class ContactParams:
     strong hip extensors recline it over the seat back, in 10 % of random stimulations.
     0 = the publication's two back elements."""
     upper_back_clearance: float = 0.01
-    """The shoulder-blade element sits this far (m) in front of the back line, so it does not
-    touch the seat back in an upright posture: the publication's two elements carry the back
-    at rest and while braking."""
+    """The shoulder-blade element sits this far (m) in front of the back line, so that in an
+    upright posture the publication's two elements carry the back: on the calibrated seat the
+    relaxed driver's shoulder blades just touch the seat back (0.2 mm, against 0.5 and 8 mm at
+    L5 and T4)."""
     back_stiffness: float = 19715.0
     back_damping: float = 1737.5
     seat_cushion_travel: float = 0.020
@@ -336,6 +337,13 @@ class BeltParams:
     """[default changed, SPEC section 10] Viscous webbing damping as a fraction of critical,
     c = 2 zeta sqrt(k m_HAT), acting only while the belt carries load (the force stays >= 0)
     (restraints.md section 6: zeta 0.2; 0 = the publication's lossless springs)."""
+    damping_onset_force: float = 100.0
+    """[default added] The webbing damping phases in linearly while a belt's spring tension
+    rises from 0 to this force (N), so a belt that takes up load while lengthening (the
+    retractor locks on a driver still moving) starts at zero force instead of jumping to
+    c dL/dt (about 350 N on the lap belt at 0.3 m/s): a force jump in the state, on which
+    scipy's Radau fails at the lock.  100 N is 1 % of the belts' crash loads.  0 = at once
+    (a Kelvin-Voigt belt)."""
     shoulder_load_limit: float = 0.0
     """[optional, off] Shoulder-belt load limiter (N): above this force the retractor pays out
     webbing, which is never recovered; 0 = none (a 1992 car: no limiter).  restraints.md
@@ -351,8 +359,8 @@ class BeltParams:
 
 
 _SEAT_PAN_RISE = (0.48, 0.12)
-_KNEE_BOLSTER = ((0.052, 0.455), (-0.006, 0.647))
-_STEERING_WHEEL = ((-0.435, 0.505), (-0.266, 0.867))
+_KNEE_BOLSTER = ((0.027, 0.45), (-0.031, 0.642))
+_STEERING_WHEEL = ((-0.473, 0.511), (-0.304, 0.873))
 _SEAT_BACK_RISE = (0.275, 0.589)
 
 
@@ -366,25 +374,27 @@ class CabinParams:
     With SPEC section 5's bight (-0.88, 0.17) and seat back recline (25.03 deg) the numbers
     reproduce its segments: floorpan (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to
     (-0.40, 0.29), seat back to (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
-    experiments/calibration): the bight at (-0.799, 0.263), the pan at 12.5 deg, the back
-    reclined 25.7 deg.
+    experiments/calibration, round 4's best evaluation that keeps the relaxed driver's thighs
+    on the seat pan): the bight at (-0.831, 0.280), the pan at 9.3 deg, the back reclined
+    26.8 deg, the toepan at 52.0 deg.
     """
 
-    seat_bight: tuple[float, float] = (-0.799, 0.263)
+    seat_bight: tuple[float, float] = (-0.831, 0.280)
     """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m).
     SPEC section 5 has (-0.88, 0.17); calibrated (experiments/calibration) against Table 2."""
-    seat_pan_angle_deg: float = 12.5
+    seat_pan_angle_deg: float = 9.3
     """[default -> calibrated] Seat pan angle above horizontal, nose up (deg); SPEC section 5's
     segment gives 14.04."""
     seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
     """Seat pan length from the bight to the front edge (m)."""
-    seat_back_angle_deg: float = 25.7
+    seat_back_angle_deg: float = 26.8
     """[default -> calibrated] Seat back recline from vertical (deg); SPEC section 5's segment
     gives 25.03."""
     seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
     """Seat back length from the bight upward (m)."""
-    toepan_angle_deg: float = 45.0
-    """Toepan angle above horizontal (deg)."""
+    toepan_angle_deg: float = 52.0
+    """[default -> calibrated] Toepan angle above horizontal (deg); SPEC section 5's segment
+    gives 45 (without a source: the Taurus's is not public)."""
     toepan_length: float = 0.30 * math.sqrt(2.0)
     floorpan_length: float = 0.60
     """Floorpan length rearward of the junction (m)."""
@@ -753,7 +763,8 @@ def _validate(p: ModelParams) -> None:
     if p.belts.unloading_ratio < 1.0:
         raise ValueError("belts.unloading_ratio must be >= 1 (1 = elastic unloading), got "
                          f"{p.belts.unloading_ratio!r}")
-    for attr in ("slack", "damping_ratio", "lap_stiffness", "shoulder_stiffness"):
+    for attr in ("slack", "damping_ratio", "lap_stiffness", "shoulder_stiffness",
+                 "damping_onset_force"):
         non_negative(f"belts.{attr}", getattr(be, attr))
     cab = p.cabin
     non_negative("cabin.junction_margin", cab.junction_margin)

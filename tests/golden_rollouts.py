@@ -27,6 +27,18 @@ ROS2_GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts_ros2.json.g
 """The same rollouts recorded with brake-env 0.1's ROS2 integrator (before ROS34PW2 became the
 default), reproduced by :data:`ROS2_INTEGRATOR`."""
 ROS2_INTEGRATOR = {"method": "ros2", "max_step": 2e-3, "max_step_crash": 2e-4}
+ROS2_RECORD_PHYSICS: dict[str, dict[str, Any]] = {
+    "cabin": {"seat_bight": (-0.799, 0.263), "seat_pan_angle_deg": 12.5,
+              "seat_back_angle_deg": 25.7, "toepan_angle_deg": 45.0,
+              "knee_bolster": ((0.052, 0.455), (-0.006, 0.647)),
+              "steering_wheel": ((-0.435, 0.505), (-0.266, 0.867))},
+    "contacts": {"back_points": ((-0.198, 0.08), (-0.208, 0.40)), "friction_velocity": 0.210},
+    "muscles": {"ankle_reference_deg": 86.9},
+    "belts": {"damping_onset_force": 0.0},
+}
+"""The physics defaults when that record was made, which the defaults have left since (the
+calibrated cabin of round 4 with the seated fit, the belt damping's onset): the ROS2 record is
+reproduced on its own physics."""
 
 
 def canonical(value: Any) -> Any:
@@ -85,10 +97,12 @@ def _vector(env_id: str, num_envs: int, seed: int, n_steps: int, kwargs: dict[st
     return steps
 
 
-def rollouts(integrator: dict[str, Any] | None = None) -> dict[str, Any]:
+def rollouts(integrator: dict[str, Any] | None = None,
+             physics: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Every recorded rollout, canonicalised (``integrator``: overrides of the default
-    ``params.integrator``)."""
-    extra = {"params": ModelParams().replace(integrator=integrator)} if integrator else {}
+    ``params.integrator``; ``physics``: overrides of other parameter groups)."""
+    overrides = {**(physics or {}), **({"integrator": integrator} if integrator else {})}
+    extra = {"params": ModelParams().replace(**overrides)} if overrides else {}
     crash_fast = {"time_to_impact_range": (0.2, 0.4), **extra}
     return canonical({
         "posture_single": _single("BrakePosture-v0", 0, 3, extra),

@@ -228,8 +228,10 @@ def test_contact_inside_extent_edges():
 def test_sloped_toepan_contact():
     params = ModelParams()
     surfaces = surface_table(params)
-    n = np.array([-1.0, 1.0]) / R2   # toepan normal, into the cabin (up and rearward)
-    t = np.array([1.0, 1.0]) / R2    # toepan tangent, up the slope
+    a = math.radians(52.0)                      # the calibrated toepan angle
+    assert params.cabin.toepan_angle_deg == 52.0
+    n = np.array([-math.sin(a), math.cos(a)])   # toepan normal, into the cabin (up and rearward)
+    t = np.array([math.cos(a), math.sin(a)])    # toepan tangent, up the slope
     k, c = 657.12, 57.92
     elements = element_row(LAW_LINEAR, (k, c))
     point = 0.2 * t - 0.004 * n      # 0.2 m up the toepan, 4 mm deep
@@ -251,12 +253,13 @@ def test_surface_table_hand_values():
     cab = params.cabin
     s = surface_table(params)
     # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it (SPEC
-    # section 5's floorpan and 45 deg toepan, which the calibration leaves in place)
+    # section 5's floorpan and toepan length; the toepan's angle is calibrated, SPEC: 45 deg)
     assert (cab.floorpan_length, cab.toepan_angle_deg, cab.toepan_length) == pytest.approx(
-        (0.60, 45.0, 0.3 * R2), rel=1e-15)
+        (0.60, 52.0, 0.3 * R2), rel=1e-15)
     assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05, 0.0],
                                         abs=1e-15)
-    assert s[TOEPAN] == pytest.approx([0.0, 0.0, 1 / R2, 1 / R2, 0.3 * R2, -1 / R2, 1 / R2,
+    c52, s52 = math.cos(math.radians(52.0)), math.sin(math.radians(52.0))
+    assert s[TOEPAN] == pytest.approx([0.0, 0.0, c52, s52, 0.3 * R2, -s52, c52,
                                        0.05, 0.0, 0.0], rel=1e-14, abs=1e-15)
     # only the seat pan is the top of a block with a front face, 4 cm down
     assert list(s[:, SURF_FRONT_FACE_DEPTH]) == [0.0, 0.0, 0.04, 0.0, 0.0, 0.0]
@@ -270,9 +273,9 @@ def test_surface_table_hand_values():
     bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
     assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
-    assert cab.seat_pan_angle_deg == 12.5                          # calibrated (SPEC: 14.04)
-    c13, s13 = math.cos(math.radians(12.5)), math.sin(math.radians(12.5))
-    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c13, s13, length, -s13, c13], rel=1e-13)
+    assert cab.seat_pan_angle_deg == 9.3                           # calibrated (SPEC: 14.04)
+    c9, s9 = math.cos(math.radians(9.3)), math.sin(math.radians(9.3))
+    assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c9, s9, length, -s9, c9], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
     # seat back: top end rearward and up of the bight by its length at the (calibrated) recline
     # from vertical, ending at the bight; the normal points forward (into the cabin) and up, at
@@ -304,10 +307,14 @@ def test_no_gap_in_the_floor_toepan_corner():
 
 def test_heel_distance_to_the_toepan():
     surfaces = surface_table(ModelParams())
-    # 45 deg toepan through the origin: its x at height y is y, so HD = y - x
-    assert toepan_heel_distance(-0.1, 0.02, surfaces) == pytest.approx(0.02 + 0.1, rel=1e-14)
+    # the calibrated 52 deg toepan through the origin: its x at height y is y / tan(52 deg),
+    # so HD = y / tan(52 deg) - x
+    cot = 1.0 / math.tan(math.radians(52.0))
+    assert toepan_heel_distance(-0.1, 0.02, surfaces) == pytest.approx(0.02 * cot + 0.1,
+                                                                       rel=1e-14)
     assert toepan_heel_distance(-0.25, 0.0, surfaces) == pytest.approx(0.25, rel=1e-14)
-    assert toepan_heel_distance(0.1, 0.05, surfaces) == pytest.approx(-0.05, rel=1e-14)
+    assert toepan_heel_distance(0.1, 0.05, surfaces) == pytest.approx(0.05 * cot - 0.1,
+                                                                      rel=1e-14)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -316,8 +323,8 @@ def test_heel_distance_to_the_toepan():
 
 def test_belt_force_tension_only():
     # anchor at the origin, body point at (3, 4) at rest: length 5
-    def belt(px, py, ax, ay, rest, k, vx=0.0, vy=0.0, c=0.0):
-        return belt_force(px, py, vx, vy, ax, ay, rest, 0.0, k, 1.0, c, 0.0)[:3]
+    def belt(px, py, ax, ay, rest, k, vx=0.0, vy=0.0, c=0.0, onset=0.0):
+        return belt_force(px, py, vx, vy, ax, ay, rest, 0.0, k, 1.0, c, onset, 0.0)[:3]
 
     fx, fy, tension = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0)
     assert tension == pytest.approx(100.0 * (5 - 4), rel=1e-14)
@@ -337,6 +344,18 @@ def test_belt_force_tension_only():
     _, _, t_paying_back = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, -3.6, -4.8, 50.0)
     assert t_paying_back == 0.0
     assert belt(3.0, 4.0, 0.0, 0.0, 5.5, 100.0, 3.6, 4.8, 50.0) == (0.0, 0.0, 0.0)
+    # with a 400 N onset the damping phases in with the spring tension: at 100 N of spring a
+    # quarter of it (100 + 0.25 * 30), from 400 N on all of it (rest 1: spring 400 N)
+    _, _, t_onset = belt(3.0, 4.0, 0.0, 0.0, 4.0, 100.0, 0.36, 0.48, 50.0, 400.0)
+    assert t_onset == pytest.approx(100.0 + 0.25 * 50.0 * 0.6, rel=1e-14)
+    _, _, t_full = belt(3.0, 4.0, 0.0, 0.0, 1.0, 100.0, 0.36, 0.48, 50.0, 400.0)
+    assert t_full == pytest.approx(400.0 + 50.0 * 0.6, rel=1e-14)
+    # no jump where the webbing takes up load while lengthening fast (10 m/s): a Kelvin-Voigt
+    # belt (onset 0) carries 500 N a micrometre into its stretch, the phased one 6e-4 N
+    jump = [belt(3.0, 4.0, 0.0, 0.0, 5.0 - 1e-6, 100.0, 6.0, 8.0, 50.0, onset)[2]
+            for onset in (0.0, 100.0)]
+    assert jump[0] == pytest.approx(500.0, rel=1e-6)
+    assert jump[1] == pytest.approx(1e-4 + 1e-6 * 500.0, rel=1e-6)
 
 
 def test_belt_hysteresis_by_hand():
@@ -345,7 +364,7 @@ def test_belt_hysteresis_by_hand():
     and above e_max it is back on the loading line T = k e."""
     def tension(stretch, max_stretch, ratio=4.0, rate=0.0, c=0.0):
         return belt_force(3.0 + stretch, 0.0, rate, 0.0, 0.0, 0.0, 3.0, max_stretch, 100.0,
-                          ratio, c, 0.0)
+                          ratio, c, 0.0, 0.0)
 
     assert tension(1.0, 1.0)[2] == pytest.approx(100.0, rel=1e-14)
     assert tension(0.9, 1.0)[2] == pytest.approx(60.0, rel=1e-12)
@@ -445,10 +464,10 @@ def test_element_layout():
     # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
     # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
     # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it);
-    # the shoulder-blade element 0.48 m up, on the L5-T4 line (x = -0.198 - 0.01 * 0.40 / 0.32
-    # = -0.2105 there) and 1 cm in front of it
-    assert sorted(map(tuple, hat[:2, [EL_LX, EL_LY]])) == [(-0.208, 0.40), (-0.198, 0.08)]
-    assert hat[2, EL_LX] == pytest.approx(-0.2005, rel=1e-12) and hat[2, EL_LY] == 0.48
+    # the shoulder-blade element 0.48 m up, on the L5-T4 line (x = -0.194 - 0.01 * 0.40 / 0.32
+    # = -0.2065 there) and 1 cm in front of it
+    assert sorted(map(tuple, hat[:2, [EL_LX, EL_LY]])) == [(-0.204, 0.40), (-0.194, 0.08)]
+    assert hat[2, EL_LX] == pytest.approx(-0.1965, rel=1e-12) and hat[2, EL_LY] == 0.48
     publication = element_table(params.with_restraints("hardin2004"))
     assert (publication[:, EL_SEG] == SEG_HAT).sum() == 2
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)

@@ -520,7 +520,9 @@ def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: 
                              prior_stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) lap and shoulder belt tensions and the total trunk-thigh force (N), SPEC sections
     4 and 10 written out, and (n, 2) where the belt values are exact: a belt is tension-only,
-    T = k (L - L0) + c dL/dt on its loading line (L - L0 rising through a new largest stretch
+    T = k (L - L0) + s c dL/dt on its loading line, the damping's share s = min(1, k (L - L0) /
+    onset) phasing it in over the first ``damping_onset_force`` of spring tension (L - L0
+    rising through a new largest stretch
     of the recorded samples, ``prior_stretch`` (2,) the largest before them, updated in place)
     with k = F_ref / (strain L0) and c = 2 zeta sqrt(k m_HAT), clamped at T >= 0; below it
     the belt unloads along a steeper line from a largest stretch that the samples need not
@@ -542,7 +544,9 @@ def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: 
         damping = 2.0 * b.damping_ratio * math.sqrt(k * params.body.hat.mass)
         rate = -np.sum(d * vel, axis=1) / length                   # dL/dt
         stretch = length - rest
-        tension = k * stretch + damping * rate
+        spring = k * stretch
+        share = np.minimum(1.0, spring / b.damping_onset_force) if b.damping_onset_force else 1.0
+        tension = spring + share * damping * rate
         out[:, col] = np.where((stretch > 0.0) & (tension > 0.0), tension, 0.0)
         # loading for sure where the stretch rises through the sample to a new maximum
         running = np.maximum.accumulate(np.maximum(stretch, prior_stretch[col]))

@@ -6,7 +6,13 @@ from __future__ import annotations
 import gzip
 import json
 
-from golden_rollouts import GOLDEN_PATH, ROS2_GOLDEN_PATH, ROS2_INTEGRATOR, rollouts
+from golden_rollouts import (
+    GOLDEN_PATH,
+    ROS2_GOLDEN_PATH,
+    ROS2_INTEGRATOR,
+    ROS2_RECORD_PHYSICS,
+    rollouts,
+)
 
 
 def _first_difference(a, b, path="") -> str | None:
@@ -84,10 +90,13 @@ def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
     """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit, except for
     the stimulation switch inside a step (:data:`SWITCH_FIXED`), which moves only within the
     integrator's accuracy: every episode summary value within 0.1 %, peak times within 0.5 ms.
-    The record predates :data:`ADDED_OUTPUTS`, which are left out of the comparison."""
+    The record predates :data:`ADDED_OUTPUTS`, which are left out of the comparison, and the
+    physics defaults of today, so it is run on the physics of its time
+    (:data:`ROS2_RECORD_PHYSICS`)."""
     with gzip.open(ROS2_GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
-    now = _without_added_outputs(json.loads(json.dumps(rollouts(ROS2_INTEGRATOR))))
+    now = _without_added_outputs(json.loads(json.dumps(rollouts(ROS2_INTEGRATOR,
+                                                                ROS2_RECORD_PHYSICS))))
     fixed_now, fixed_golden = now.pop(SWITCH_FIXED), golden.pop(SWITCH_FIXED)
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
     assert _first_difference(fixed_now, fixed_golden) is not None

@@ -131,14 +131,14 @@ def test_ros34pw2_is_third_order_with_any_jacobian(jacobian):
     assert np.all((orders > 2.7) & (orders < 4.5)), orders
 
 
-def _fixed_steps(method: int, h: float, y0: np.ndarray, t0: float, duration: float
-                 ) -> np.ndarray:
+def _fixed_steps(method: int, h: float, y0: np.ndarray, t0: float, duration: float,
+                 stimulation: np.ndarray = STIMULATION) -> np.ndarray:
     """The model integrated with constant steps h (tolerances that never reject a step)."""
     setup = trial_setup()
     pr = setup.protocol
     y = y0.copy()
     control = StepControl(np.full(N_STATE, 1e6), 1e6, h, 1e-12, 10**7, method)
-    schedule = Schedule(STIMULATION, STIMULATION, 0.0, 0.0, 1e9, pr.pulse_dt,
+    schedule = Schedule(stimulation, stimulation, 0.0, 0.0, 1e9, pr.pulse_dt,
                         setup.pulse_samples, np.zeros(4))
     stats = integrate(y, t0, t0 + duration, h, setup.model, schedule, control,
                       untracked_peaks(), no_recording(), np.zeros(N_DIAG), no_end_evaluation())
@@ -147,17 +147,25 @@ def _fixed_steps(method: int, h: float, y0: np.ndarray, t0: float, duration: flo
 
 
 @pytest.mark.parametrize(("method", "low", "high"),
-                         [(METHOD_ROS2, 1.7, 2.4), (METHOD_ROS34PW2, 2.5, 3.4)])
-def test_observed_order_on_the_model(method, low, high):
+                         [(METHOD_ROS2, 1.6, 2.4), (METHOD_ROS34PW2, 2.5, 3.4)])
+@pytest.mark.parametrize("stimulation", [STIMULATION, [0.1, 0.1, 0.1, 0.5, 0.1, 0.1],
+                                         [0.2, 0.1, 0.1, 0.3, 0.2, 0.2]])
+def test_observed_order_on_the_model(method, low, high, stimulation):
     """Braking with the feet on the toepan (its stiff contacts, friction and muscles; J holds
-    only their stiff parts): halving the step divides the error by 2^order."""
-    record = simulate_trial(STIMULATION, params=ModelParams(), record=True).record
+    only their stiff parts), 50 ms after the ramp: halving the step divides the error by
+    2^order.  With steps of 0.25 ms down to 31 us, where the stiff contact modes are resolved:
+    at the controller's own steps (2 ms to 0.25 ms) the stiff regime lowers the observed order
+    by an amount that changes from one posture to the next (ROS2 1.4-2.1, ROS34PW2 1.6-3.0 over
+    the postures measured, experiments/README.md)."""
+    stimulation = np.asarray(stimulation, dtype=float)
+    record = simulate_trial(stimulation, params=ModelParams(), record=True).record
     protocol = trial_setup().protocol
     i = int(np.searchsorted(record.time, protocol.t_ramp_end + 0.05))
     y0, t0 = record.state[i], float(record.time[i])
-    reference = _fixed_steps(method, 2e-3 / 256, y0, t0, 0.05)
-    errors = np.array([np.abs(_fixed_steps(method, h, y0, t0, 0.05) - reference)[:18].max()
-                       for h in (2e-3, 1e-3, 5e-4, 2.5e-4)])
+    steps = 2.5e-4 / 2.0 ** np.arange(4)
+    reference = _fixed_steps(method, steps[-1] / 32, y0, t0, 0.01, stimulation)
+    errors = np.array([np.abs(_fixed_steps(method, h, y0, t0, 0.01, stimulation)
+                              - reference)[:18].max() for h in steps])
     order = float(np.mean(np.log2(errors[:-1] / errors[1:])))
     assert low < order < high, (errors, order)
 

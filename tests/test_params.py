@@ -350,7 +350,7 @@ def test_muscle_defaults_match_spec_table_1():
     assert m.see_strain_at_max_force == 0.04
     # [default -> calibrated] SPEC section 2's +90 deg switch became an angle, calibrated
     # against Table 2 (SPEC section 10)
-    assert m.ankle_reference_deg == 86.9 and m.activation_dynamics is True
+    assert m.ankle_reference_deg == 86.7 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -366,7 +366,7 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] back-contact depth and friction v0 (SPEC section 10; SPEC section
     # 4 had (-0.09, 0.08), (-0.10, 0.40) and 0.05 m/s); the published stiffness, damping and
     # friction coefficient stay
-    assert c.back_points == ((-0.198, 0.08), (-0.208, 0.40))
+    assert c.back_points == ((-0.194, 0.08), (-0.204, 0.40))
     assert (c.back_stiffness, c.back_damping) == (19715.0, 1737.5)
     assert (c.friction, c.friction_velocity) == (1.0, 0.210)
     b = p.belts
@@ -390,21 +390,23 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
                                               lossless.shoulder_stiffness) == (0.0, 0.0)
     assert (lossless.lap_strain_at_reference, lossless.shoulder_strain_at_reference,
             lossless.reference_force) == (0.15, 1.00, 11120.0)
-    # [default -> calibrated] cabin placement and recline (SPEC section 10): SPEC section 5 has
-    # the bight at (-0.88, 0.17) and the seat back 25 deg from vertical
+    # [default -> calibrated] cabin placement, recline and toepan (SPEC section 10): SPEC
+    # section 5 has the bight at (-0.88, 0.17), the seat back 25 deg from vertical and the
+    # toepan at 45 deg
     cab = p.cabin
-    assert cab.seat_bight == (-0.799, 0.263) and cab.seat_back_angle_deg == 25.7
-    assert cab.seat_pan_angle_deg == 12.5
+    assert cab.seat_bight == (-0.831, 0.280) and cab.seat_back_angle_deg == 26.8
+    assert cab.seat_pan_angle_deg == 9.3
     assert cab.seat_pan_length == pytest.approx(math.hypot(0.48, 0.12), rel=1e-15)
     assert cab.seat_back_length == pytest.approx(math.hypot(0.275, 0.589), rel=1e-15)
-    assert (cab.toepan_angle_deg, cab.floorpan_length) == (45.0, 0.60)
+    assert (cab.toepan_angle_deg, cab.floorpan_length) == (52.0, 0.60)
     assert cab.toepan_length == pytest.approx(0.30 * math.sqrt(2.0), rel=1e-15)
     assert (cab.junction_margin, cab.seat_back_extension) == (0.05, 0.25)
-    # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat;
-    # with SPEC's seat bight the numbers reproduce SPEC's points)
+    # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat
+    # and turn the toepan; with SPEC's bight and angles the numbers reproduce SPEC's points)
     spec_recline = math.degrees(math.atan2(0.275, 0.589))
     cab = CabinParams(seat_bight=(-0.88, 0.17), seat_back_angle_deg=spec_recline,
-                      seat_pan_angle_deg=math.degrees(math.atan2(0.12, 0.48)))
+                      seat_pan_angle_deg=math.degrees(math.atan2(0.12, 0.48)),
+                      toepan_angle_deg=45.0)
     assert np.allclose(cab.floorpan, ((-0.60, 0.0), (0.0, 0.0)), atol=1e-12)
     assert np.allclose(cab.toepan, ((0.0, 0.0), (0.30, 0.30)), atol=1e-12)
     assert np.allclose(cab.seat_pan, ((-0.88, 0.17), (-0.40, 0.29)), atol=1e-12)

@@ -343,7 +343,10 @@ def test_fidelity_section_in_report(reported):
     assert checks["shoulder_belt_force"]["fraction"] == pytest.approx(
         float(belt.between(5000, 13000).mean()))
     times = {r["variable"]: r for r in saved["peak_times"]}
-    assert times["F_CF"]["after_pulse"] == pytest.approx(float((crashed["t_F_CF"] > 0.1).mean()))
+    # a crash that never loads the calcaneus has no F_CF peak to time
+    loaded = crashed[crashed["F_CF"] > 0.0]
+    assert times["F_CF"]["n_unloaded"] == len(crashed) - len(loaded)
+    assert times["F_CF"]["after_pulse"] == pytest.approx(float((loaded["t_F_CF"] > 0.1).mean()))
     accepted = trials[trials["accepted"]]
     cal = {r["variable"]: r for r in saved["calibration"]}
     assert cal["knee_angle"]["offset_sd"] == pytest.approx(

@@ -29,7 +29,7 @@ def _cycle_work(stiffness: float, damping: float, unloading_ratio: float = 1.0
     def tension(e: float, rate: float, max_stretch: float) -> float:
         # point on the x axis, anchor at the origin, moving away (rate > 0) or back
         return belt_force(rest + e, 0.0, rate, 0.0, 0.0, 0.0, rest, max_stretch, stiffness,
-                          unloading_ratio, damping, 0.0)[2]
+                          unloading_ratio, damping, 0.0, 0.0)[2]
 
     loading = [tension(e, 1.0, e) for e in stretch]
     unloading = [tension(e, -1.0, 0.1) for e in stretch]
@@ -168,7 +168,7 @@ def test_load_limiter_pays_out_at_its_force_and_never_recovers_it():
     starts from the limit, T = 50 - 400 (1 - e), slack from e = 0.875 m down."""
     def tension(stretch, max_stretch, limit=50.0):
         return belt_force(3.0 + stretch, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0, max_stretch, 100.0, 4.0,
-                          0.0, limit)[2]
+                          0.0, 0.0, limit)[2]
 
     assert tension(0.3, 0.3) == pytest.approx(30.0, rel=1e-14)
     assert tension(1.0, 1.0) == 50.0

@@ -162,8 +162,12 @@ def contact_elements():
         for k in range(30):
             out.append((seg, -0.07, -0.85 * L_THIGH * k / 29, "thigh", ("seat_pan",)))
     # L5 and T4 (calibrated depth) against the seat back, and against the seat pan, so a
-    # reclining trunk lies on the seat (SPEC section 10)
-    for lx, ly in BACK_POINTS:
+    # reclining trunk lies on the seat (SPEC section 10); and the shoulder-blade element on
+    # their line at its height, its clearance in front of it
+    (x5, y5), (x4, y4) = BACK_POINTS
+    h = CONTACTS.upper_back_height
+    shoulder_blade = (x5 + (x4 - x5) * (h - y5) / (y4 - y5) + CONTACTS.upper_back_clearance, h)
+    for lx, ly in (*BACK_POINTS, shoulder_blade):
         out.append((0, lx, ly, "back", ("seat_back", "seat_pan")))
     return out
 
@@ -382,7 +386,7 @@ def test_back_on_the_seat_back_and_feet_on_the_floor(seated):
     totals, per_foot, pens = external_forces(y)
     msg = describe(y)
     back = [p for seg, law, name, p in pens if law == "back" and name == "seat_back"]
-    assert len(back) == 2
+    assert len(back) == 3                         # L5, T4 and the shoulder blades
     assert max(back) > 0.0, (back, msg)          # the back rests on the seat back
     assert totals["seat_back"] @ surface_frame("seat_back")[2] > 10.0, (totals, msg)
     for seg in (3, 6):                           # both feet touch the floorpan or toepan

@@ -285,7 +285,7 @@ def surf_x_at_height(surf, y):
 
 @kernel
 def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, max_stretch, stiffness,
-               unloading_ratio, damping, load_limit):
+               unloading_ratio, damping, damping_onset, load_limit):
     """Tension-only belt from the anchor to a body point at (px, py) moving at (vx, vy), with
     webbing hysteresis and an optional load limiter.  Stretch e = L - L0; loading line
     T_load(e) = k e, or min(k e, ``load_limit``) with a limiter (> 0, N: the retractor pays out
@@ -293,8 +293,11 @@ def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, max_stretch, sti
     T = T_load(e).  Unloading and reloading below it: the steeper line
     T = T_load(e_max) - r k (e_max - e) (r = ``unloading_ratio``; r = 1 is an elastic spring,
     r > 1 returns only part of the stored energy and leaves a set; paid-out webbing is never
-    recovered).  Plus c dL/dt while the webbing carries load, the total clamped at T >= 0 so a
-    damper never pulls a belt that is paying back (and at the load limit).  Returns
+    recovered).  Plus c dL/dt while the webbing carries load, phased in linearly while the
+    spring tension rises from 0 to ``damping_onset`` (N; 0: at once), so the force has no jump
+    where the webbing takes up load while lengthening (a Kelvin-Voigt belt jumps there by
+    c dL/dt); the total clamped at T >= 0 so a damper never pulls a belt that is paying back
+    (and at the load limit).  Returns
     (fx, fy, T) of the force on the body point (N) and e (m).  A non-positive rest length
     means the belt is not locked."""
     if rest_length <= 0.0:
@@ -317,7 +320,10 @@ def belt_force(px, py, vx, vy, anchor_x, anchor_y, rest_length, max_stretch, sti
         if tension <= 0.0:
             return 0.0, 0.0, 0.0, stretch
     if damping != 0.0:
-        tension += damping * -(dx * vx + dy * vy) / length
+        share = 1.0
+        if tension < damping_onset:
+            share = tension / damping_onset
+        tension += share * damping * -(dx * vx + dy * vy) / length
         if tension <= 0.0:
             return 0.0, 0.0, 0.0, stretch
         if 0.0 < load_limit < tension:

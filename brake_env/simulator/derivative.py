@@ -119,10 +119,12 @@ BELT_STIFFNESS = 5
 BELT_DAMPING_RATIO = 6
 BELT_UNLOADING_RATIO = 7
 BELT_LOAD_LIMIT = 8
-BELT_COLUMNS = 9
+BELT_DAMPING_ONSET = 9
+BELT_COLUMNS = 10
 """Belt table: anchor (vehicle frame), body point (HAT frame), elongation at the reference
 force, stiffness override (0: from the elongation), damping ratio, unloading-stiffness
-ratio and load limit (N, 0 = none), one row per belt."""
+ratio, load limit (N, 0 = none) and the spring tension over which the damping phases in (N),
+one row per belt."""
 
 D_PEDAL_X = 0
 D_PEDAL_Y = 1
@@ -216,11 +218,11 @@ def compile_model(params: ModelParams) -> CompiledModel:
     belt_table = np.zeros((2, BELT_COLUMNS))
     belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
                             belts.lap_stiffness, belts.damping_ratio, belts.unloading_ratio,
-                            0.0)
+                            0.0, belts.damping_onset_force)
     belt_table[BELT_SHOULDER] = (*belts.shoulder_anchor, *belts.shoulder_point,
                                  belts.shoulder_strain_at_reference, belts.shoulder_stiffness,
                                  belts.damping_ratio, belts.unloading_ratio,
-                                 belts.shoulder_load_limit)
+                                 belts.shoulder_load_limit, belts.damping_onset_force)
     trunk = np.array(c.trunk_points, dtype=np.float64).reshape(-1, 2)
     if c.trunk_thigh_stiffness == 0.0 and c.trunk_thigh_damping == 0.0:
         trunk = np.zeros((0, 2))
@@ -389,7 +391,7 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
             origin_vel[SEG_HAT, 0] - omega[SEG_HAT] * ry,
             origin_vel[SEG_HAT, 1] + omega[SEG_HAT] * rx, belts[b, BELT_AX], belts[b, BELT_AY],
             rest, belt_state[belts.shape[0] + b], stiffness, belts[b, BELT_UNLOADING_RATIO],
-            belt_damping, belts[b, BELT_LOAD_LIMIT])
+            belt_damping, belts[b, BELT_DAMPING_ONSET], belts[b, BELT_LOAD_LIMIT])
         diag[D_LAP_STRETCH + b] = stretch
         seg_force[SEG_HAT, 0] += fx
         seg_force[SEG_HAT, 1] += fy
