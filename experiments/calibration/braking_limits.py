@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from agents.braking_limits import (
     STIMULATION_COLUMNS,
@@ -32,6 +33,8 @@ from brake_env.simulator.trial import simulate_trials
 
 HERE = Path(__file__).resolve().parent
 FIG1 = HERE.parent / "fig1" / "fig1.json"
+DEFAULTS_RUN = HERE / "run4"
+"""The calibration run whose values are the defaults (its best evaluation with the seated fit)."""
 
 
 def _md_table(frame) -> list[str]:
@@ -61,6 +64,10 @@ def main() -> None:
             json.loads(FIG1.read_text())["stimulation"].values())
     achilles = achilles_states(extremes, params)
     full = achilles.iloc[0]
+    lengths = achilles.iloc[:2][[f"{m}_length" for m in ("gastrocnemius", "soleus")]]
+    shortest, longest = float(lengths.min().min()), float(lengths.max().max())
+    sensitivity = pd.read_csv(DEFAULTS_RUN / "sensitivity.csv", index_col=0)
+    per_degree = float(sensitivity.loc["ankle_reference_deg", "achilles_force_p98"])
     arm = -params.muscles.moment_arm_ankle[TRICEPS[1]]
     accepted = trials[trials["accepted"]]
     heel = heel_law_forces([0.010, 0.025, 0.050], params)
@@ -114,8 +121,9 @@ def main() -> None:
         "An activated triceps surae plantarflexes the foot, which nothing resists until the "
         "sole presses on the toepan, so the muscles shorten until their force balances the "
         "moment of the toepan's force about the ankle: their contractile elements end at a "
-        "fraction of their optimal length (3-19 % at full stimulation, shorter than real "
-        "fibres can go), where Table 1's wide force-length curves (W 0.888 and 1.039) and the "
+        f"fraction of their optimal length ({100 * shortest:.0f}-{100 * longest:.0f} % at "
+        "full stimulation, shorter than real fibres can go), where Table 1's wide "
+        "force-length curves (W 0.888 and 1.039) and the "
         f"CE guard leave little force. With every muscle at 1, {full['pedal_force']:.0f} N "
         f"of pedal force is balanced by {full['achilles_force']:.0f} N x {arm:.3f} m (passive "
         f"ankle moment and heel load aside): its line passes "
@@ -124,8 +132,8 @@ def main() -> None:
         f"{3000 * arm / 1200:.2f} m from the ankle, and a foot that can roll flat onto the "
         "toepan never builds that moment. More "
         "stimulation buys more plantarflexion, not more force; the ankle reference of the "
-        "length table shifts the angle, not the force (run3/sensitivity.csv: -4.5 N per deg at "
-        "the 98th percentile).", "",
+        f"length table shifts the angle, not the force ({DEFAULTS_RUN.name}/sensitivity.csv: "
+        f"{per_degree:+.1f} N per deg at the 98th percentile).", "",
         "## Contact penetration in the crash (at most 25 mm)", "",
         "Quasi-static force of the published foot law a p^b (a = 8839, b = 1.066):", "",
         *_md_table(heel), "",
