@@ -166,8 +166,9 @@ def thighs_on_seat_pan(params: ModelParams) -> tuple[int, int]:
     from brake_env.model.body import body_points
     from brake_env.model.cabin import SEAT_PAN, surface_table
     from brake_env.model.contacts import (
-        EL_LX,
+        EL_LY,
         EL_SEG,
+        EL_SURFACES,
         SEG_THIGH_L,
         SEG_THIGH_R,
         element_table,
@@ -178,13 +179,14 @@ def thighs_on_seat_pan(params: ModelParams) -> tuple[int, int]:
     c = params.contacts
     elements = element_table(params)
     surfaces = surface_table(params)
-    points = body_points(seated_state(params)[:9], elements[:, EL_SEG:EL_LX + 2], params)
+    points = body_points(seated_state(params)[:9], elements[:, EL_SEG:EL_LY + 1], params)
     counts = {SEG_THIGH_R: 0, SEG_THIGH_L: 0}
     for e, (x, y) in enumerate(points):
         seg = int(elements[e, EL_SEG])
-        if seg in counts and surface_contact(x, y, 0.0, 0.0, elements, e, surfaces, SEAT_PAN,
-                                             c.friction, c.friction_velocity,
-                                             c.velocity_smoothing)[2] > 0.0:
+        if seg not in counts or not int(elements[e, EL_SURFACES]) >> SEAT_PAN & 1:
+            continue
+        if surface_contact(x, y, 0.0, 0.0, elements, e, surfaces, SEAT_PAN, c.friction,
+                           c.friction_velocity, c.velocity_smoothing)[2] > 0.0:
             counts[seg] += 1
     return counts[SEG_THIGH_R], counts[SEG_THIGH_L]
 

@@ -343,7 +343,8 @@ class BeltParams:
     retractor locks on a driver still moving) starts at zero force instead of jumping to
     c dL/dt (about 350 N on the lap belt at 0.3 m/s): a force jump in the state, on which
     scipy's Radau fails at the lock.  100 N is 1 % of the belts' crash loads.  0 = at once
-    (a Kelvin-Voigt belt)."""
+    (a Kelvin-Voigt belt).  With a load limiter below this force the damping keeps the share
+    limit / onset while the retractor pays out."""
     shoulder_load_limit: float = 0.0
     """[optional, off] Shoulder-belt load limiter (N): above this force the retractor pays out
     webbing, which is never recovered; 0 = none (a 1992 car: no limiter).  restraints.md
@@ -371,9 +372,10 @@ class CabinParams:
     surfaces are derived from these numbers (:attr:`floorpan`, :attr:`toepan`, :attr:`seat_pan`,
     :attr:`seat_back`); moving the seat is a change of :attr:`seat_bight` alone.
 
-    With SPEC section 5's bight (-0.88, 0.17) and seat back recline (25.03 deg) the numbers
-    reproduce its segments: floorpan (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to
-    (-0.40, 0.29), seat back to (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
+    With SPEC section 5's bight (-0.88, 0.17), seat pan angle (14.04 deg), seat back recline
+    (25.03 deg) and toepan angle (45 deg) the numbers reproduce its segments: floorpan
+    (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to (-0.40, 0.29), seat back to
+    (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
     experiments/calibration, round 4's best evaluation that keeps the relaxed driver's thighs
     on the seat pan): the bight at (-0.831, 0.280), the pan at 9.3 deg, the back reclined
     26.8 deg, the toepan at 52.0 deg.

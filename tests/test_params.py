@@ -179,6 +179,7 @@ def test_from_json_rejects_unknown_keys():
     (("integrator", "rtol"), float("nan"), "integrator.rtol"),
     (("passive", "stop_stiffness"), -1.0, "passive.stop_stiffness"),
     (("belts", "slack"), float("nan"), "belts.slack"),
+    (("belts", "damping_onset_force"), -1.0, "belts.damping_onset_force"),
 ])
 def test_from_json_rejects_bad_values_naming_the_parameter(path, value, name):
     data = _plain(ModelParams())
@@ -380,6 +381,7 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default changed] webbing hysteresis and damping (SPEC section 10, restraints.md section
     # 6); the stiffness stays the publication's (derived from the elongations, no override)
     assert (b.damping_ratio, b.unloading_ratio) == (0.2, 4.0)
+    assert b.damping_onset_force == 100.0   # [default added] no force jump at the lock
     assert (b.lap_stiffness, b.shoulder_stiffness) == (0.0, 0.0)
     # [default added] seat cushions bottom out beyond the publication's 2 cm
     assert (c.seat_cushion_travel, c.seat_bottoming_ratio) == (0.020, 1000.0)
