@@ -561,7 +561,10 @@ class BrakeCrashEnv(gym.Env):
     * v0: Initial version (Hardin et al. 2004 model; brake-env 0.1, unreleased).  Its numbers
       changed before release with the integrator, ROS34PW2 instead of ROS2:
       `params.integrator` with `method="ros2"`, `max_step=2e-3`, `max_step_crash=2e-4` gives
-      the earlier ones bit for bit.
+      the earlier ones bit for bit.  They changed again with the calibrated cabin of round 4
+      (52 deg toepan, the seated fit) and the belt damping's onset (parameter hash
+      `e4639343ee9465c2`); `tests/golden_rollouts.py`'s `ROS2_RECORD_PHYSICS` restores the
+      physics before it.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}
