@@ -315,21 +315,16 @@ def segment_points(q: np.ndarray, params: ModelParams | None = None) -> dict[str
     """World positions (m) of the joints and landmarks for drawing and geometric checks:
     hip, shoulder, knees, ankles, heels, toes and segment centres of mass."""
     params = params or ModelParams()
-    segments = segment_table(params)
-    phi, _, origin, _, _, _ = _posed(np.ascontiguousarray(q, dtype=np.float64), np.zeros(N_COORDS),
-                                     segments)
     b = params.body
-
-    def at(s: int, lx: float, ly: float) -> np.ndarray:
-        x, y, _, _ = point_world(s, lx, ly, phi, origin)
-        return np.array([x, y])
-
-    pts = {"hip": origin[0].copy(), "shoulder": at(0, 0.0, b.hat.length)}
+    segments = segment_table(params)
+    names = ["hip", "shoulder"]
+    rows = [(0, 0.0, 0.0), (0, 0.0, b.hat.length)]
     for side, base in (("r", 1), ("l", 4)):
-        pts[f"knee_{side}"] = origin[base + 1].copy()
-        pts[f"ankle_{side}"] = origin[base + 2].copy()
-        pts[f"heel_{side}"] = at(base + 2, b.heel_x, b.plantar_y)
-        pts[f"toe_{side}"] = at(base + 2, b.toe_x, b.plantar_y)
-    pts["com"] = np.array([at(s, segments[s, SEG_CX], segments[s, SEG_CY])
-                           for s in range(N_SEGMENTS)])
+        names += [f"knee_{side}", f"ankle_{side}", f"heel_{side}", f"toe_{side}"]
+        rows += [(base + 1, 0.0, 0.0), (base + 2, 0.0, 0.0), (base + 2, b.heel_x, b.plantar_y),
+                 (base + 2, b.toe_x, b.plantar_y)]
+    rows += [(s, segments[s, SEG_CX], segments[s, SEG_CY]) for s in range(N_SEGMENTS)]
+    world = body_points(q, np.array(rows, dtype=np.float64), params)
+    pts = dict(zip(names, world[:len(names)], strict=True))
+    pts["com"] = world[len(names):]
     return pts
