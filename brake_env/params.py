@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -525,6 +526,10 @@ class ModelParams:
     integrator: IntegratorParams = field(default_factory=IntegratorParams)
 
     def __post_init__(self) -> None:
+        for group in dataclasses.fields(self):
+            object.__setattr__(self, group.name,
+                               _conform(getattr(self, group.name), _hints(ModelParams)[group.name],
+                                        group.name))
         _validate(self)
 
     def to_dict(self) -> dict[str, Any]:
@@ -568,24 +573,9 @@ class ModelParams:
 
     def replace(self, **groups: dict[str, Any]) -> ModelParams:
         """Return a copy with some fields of some groups replaced, e.g.
-        ``p.replace(contacts={"friction": 0.8})``."""
-        changed = {}
-        for name, values in groups.items():
-            if name not in {f.name for f in dataclasses.fields(self)}:
-                raise ValueError(f"ModelParams has no parameter group {name!r}")
-            group = getattr(self, name)
-            unknown = set(values) - {f.name for f in dataclasses.fields(group)}
-            if unknown:
-                raise ValueError(f"{type(group).__name__} has no parameter(s) {sorted(unknown)}")
-            coerced = {}
-            for key, value in values.items():
-                sub = _DATACLASS_FIELDS.get((type(group), key))
-                if sub is not None and isinstance(value, dict):
-                    coerced[key] = _build(sub, value, f"{name}.{key}")
-                else:
-                    coerced[key] = _tuplify(value)
-            changed[name] = dataclasses.replace(group, **coerced)
-        return dataclasses.replace(self, **changed)
+        ``p.replace(contacts={"friction": 0.8})``; a nested group given as a dict (a segment
+        of ``body``) replaces only the fields it names."""
+        return _build(ModelParams, groups, "ModelParams", self)
 
 
 RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
@@ -615,19 +605,26 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 """
 
 
-def _build(cls: type, data: Any, path: str) -> Any:
-    """Rebuild a (nested) dataclass from plain JSON data, turning lists back into tuples."""
+def _build(cls: type, data: Any, path: str, base: Any = None) -> Any:
+    """``base`` (default: the defaults of ``cls``) with the fields that the plain JSON-style
+    ``data`` names replaced; nested groups given as dicts are merged the same way, so a partial
+    record (a ``--params`` file naming a few values) keeps every other value."""
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected an object, got {type(data).__name__}")
-    known = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(known)
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - known
     if unknown:
-        raise ValueError(f"{path}: unknown parameter(s) {sorted(unknown)}")
-    kwargs = {}
+        label = path if path == cls.__name__ else f"{path} ({cls.__name__})"
+        raise ValueError(f"{label} has no parameter(s) {sorted(unknown)}")
+    base = cls() if base is None else base
+    changes = {}
     for name, value in data.items():
         sub = _DATACLASS_FIELDS.get((cls, name))
-        kwargs[name] = _build(sub, value, f"{path}.{name}") if sub else _tuplify(value)
-    return cls(**kwargs)
+        if sub is not None and isinstance(value, dict):
+            changes[name] = _build(sub, value, f"{path}.{name}", getattr(base, name))
+        else:
+            changes[name] = _tuplify(value)
+    return dataclasses.replace(base, **changes)
 
 
 def _tuplify(value: Any) -> Any:
@@ -656,25 +653,68 @@ _DATACLASS_FIELDS = {
 }
 
 
-_TEXT_FIELDS = {"integrator.method"}
-"""The record's only fields that hold names, not numbers (checked by :func:`_validate`)."""
+_HINT_CACHE: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    """The declared field types of a record class (resolved once)."""
+    if cls not in _HINT_CACHE:
+        _HINT_CACHE[cls] = typing.get_type_hints(cls)
+    return _HINT_CACHE[cls]
+
+
+def _conform(value: Any, hint: Any, path: str) -> Any:
+    """``value`` as the record stores the declared type ``hint`` (a float field holds a float, so
+    ``1`` and ``1.0`` give one hash; a whole float in an int field becomes an int; tuples of the
+    declared length), or a ValueError naming the parameter.  Nested records are conformed field
+    by field."""
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, hint):
+            raise ValueError(f"{path} must be a {hint.__name__} record (an object of its "
+                             f"parameters), got {value!r}")
+        hints = _hints(hint)
+        return dataclasses.replace(value, **{
+            f.name: _conform(getattr(value, f.name), hints[f.name], f"{path}.{f.name}")
+            for f in dataclasses.fields(value)})
+    value = _tuplify(value)
+    if typing.get_origin(hint) is tuple:
+        items = typing.get_args(hint)
+        if items[-1] is Ellipsis:
+            if not isinstance(value, tuple):
+                raise ValueError(f"{path} must be a list, got {value!r}")
+            items = (items[0],) * len(value)
+        elif not isinstance(value, tuple) or len(value) != len(items):
+            shape = {2: " (x, y)", 3: " (start, end, count)"}.get(len(items), "")
+            raise ValueError(f"{path} must hold {len(items)} values{shape}, got {value!r}")
+        return tuple(_conform(v, item, f"{path}[{k}]")
+                     for k, (v, item) in enumerate(zip(value, items, strict=True)))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{path} is a switch: it must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{path} must be a name, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{path} must be a number, got {value!r}")
+    if hint is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError(f"{path} must be a whole number, got {value!r}")
+        return int(value)
+    return float(value)
 
 
 def _check_finite(value: Any, path: str) -> None:
-    """Every number anywhere in the record must be finite (bools are switches, not numbers)."""
+    """Every number anywhere in the (conformed) record must be finite."""
     if dataclasses.is_dataclass(value):
         for f in dataclasses.fields(value):
             _check_finite(getattr(value, f.name), f"{path}.{f.name}" if path else f.name)
     elif isinstance(value, tuple):
         for k, item in enumerate(value):
             _check_finite(item, f"{path}[{k}]")
-    elif isinstance(value, bool) or (isinstance(value, str) and path in _TEXT_FIELDS):
-        return
-    elif isinstance(value, int | float):
-        if not math.isfinite(value):
-            raise ValueError(f"{path} must be a finite number, got {value!r}")
-    else:
-        raise ValueError(f"{path} must be a number, got {value!r}")
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"{path} must be a finite number, got {value!r}")
 
 
 def _validate(p: ModelParams) -> None:
@@ -697,8 +737,6 @@ def _validate(p: ModelParams) -> None:
         seg = getattr(p.body, name)
         for attr in ("mass", "length", "inertia"):
             positive(f"body.{name}.{attr}", getattr(seg, attr))
-        if len(seg.com) != 2:
-            raise ValueError(f"body.{name}.com must be (x, y), got {seg.com!r}")
     positive("body.gravity", p.body.gravity)
     if not p.body.heel_x < p.body.toe_x:
         raise ValueError(f"body.heel_x ({p.body.heel_x}) must lie behind body.toe_x "
@@ -738,9 +776,12 @@ def _validate(p: ModelParams) -> None:
     for attr in ("friction", "thigh_damping", "back_damping", "thigh_offset"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
     count("contacts.thigh_count", c.thigh_count, 2)
+    for name, what in (("foot_regions", "the feet could not touch the floor and toepan (no "
+                                        "pedal force)"),
+                       ("back_points", "the back could not touch the seat back")):
+        if not getattr(c, name):
+            raise ValueError(f"contacts.{name} must not be empty: {what}")
     for k, region in enumerate(c.foot_regions):
-        if len(region) != 3:
-            raise ValueError(f"contacts.foot_regions[{k}] must be (start, end, count)")
         start, end, n_elements = region
         count(f"contacts.foot_regions[{k}] count", n_elements, 1)
         if not 0.0 <= start < end <= 1.0:
@@ -751,14 +792,9 @@ def _validate(p: ModelParams) -> None:
                  "trunk_thigh_stiffness", "trunk_thigh_damping",
                  "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
-    if len(c.trunk_thigh_range) != 2 or not 0.0 <= c.trunk_thigh_range[0] < \
-            c.trunk_thigh_range[1]:
+    if not 0.0 <= c.trunk_thigh_range[0] < c.trunk_thigh_range[1]:
         raise ValueError("contacts.trunk_thigh_range must be (start, end) with 0 <= start < end, "
                          f"got {c.trunk_thigh_range!r}")
-    for name in ("back_points", "trunk_points"):
-        for k, point in enumerate(getattr(c, name)):
-            if len(point) != 2:
-                raise ValueError(f"contacts.{name}[{k}] must be (x, y), got {point!r}")
     be = p.belts
     for attr in ("lap_strain_at_reference", "shoulder_strain_at_reference", "reference_force"):
         positive(f"belts.{attr}", getattr(be, attr))
@@ -771,10 +807,6 @@ def _validate(p: ModelParams) -> None:
     cab = p.cabin
     non_negative("cabin.junction_margin", cab.junction_margin)
     non_negative("cabin.seat_back_extension", cab.seat_back_extension)
-    for name in ("knee_bolster", "steering_wheel"):
-        segment = getattr(cab, name)
-        if len(segment) != 2 or any(len(end) != 2 for end in segment):
-            raise ValueError(f"cabin.{name} must be ((x0, y0), (x1, y1)), got {segment!r}")
     for attr in ("knee_point_offset", "knee_bolster_stiffness", "knee_bolster_damping",
                  "airbag_stiffness", "airbag_force_limit", "airbag_damping", "wheel_rim_depth",
                  "wheel_rim_stiffness"):
@@ -788,16 +820,12 @@ def _validate(p: ModelParams) -> None:
         value = getattr(cab, attr)
         if not low <= value <= high:
             raise ValueError(f"cabin.{attr} must lie in [{low}, {high}] deg, got {value!r}")
-    if len(cab.seat_bight) != 2:
-        raise ValueError(f"cabin.seat_bight must be (x, y), got {cab.seat_bight!r}")
     pr = p.protocol
     for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin",
                  "max_pedal_force", "max_heel_distance", "max_hat_com_height"):
         positive(f"protocol.{attr}", getattr(pr, attr))
     if len(pr.initial_posture_deg) != 9:
         raise ValueError("protocol.initial_posture_deg must hold 9 numbers (q, angles in deg)")
-    if len(pr.initial_hip) != 2:
-        raise ValueError("protocol.initial_hip must be (x, y)")
     it = p.integrator
     if it.method not in INTEGRATION_METHODS:
         raise ValueError(f"integrator.method must be one of {list(INTEGRATION_METHODS)}, "
@@ -807,3 +835,7 @@ def _validate(p: ModelParams) -> None:
                  "pulse_sample_dt"):
         positive(f"integrator.{attr}", getattr(it, attr))
     count("integrator.max_steps", it.max_steps, 1)
+    for attr in ("max_step", "max_step_crash"):
+        if not it.min_step < getattr(it, attr):
+            raise ValueError(f"integrator.min_step ({it.min_step!r}) must be below "
+                             f"integrator.{attr} ({getattr(it, attr)!r})")

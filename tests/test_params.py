@@ -432,3 +432,59 @@ def test_replace_accepts_json_lists_arrays_and_nested_groups():
                                 "inertia": 3.0}})
     assert s.body.hat.com == (0.0, 0.3) and s.body.hat.mass == 50.0
     assert ModelParams.from_json(q.to_json()) == q
+
+
+@pytest.mark.parametrize("group, values, message", [
+    ("belts", {"lap_anchor": 0.5}, r"belts.lap_anchor must hold 2 values \(x, y\), got 0.5"),
+    ("belts", {"lap_anchor": [-0.95, 0.1, 7]}, r"belts.lap_anchor must hold 2 values"),
+    ("contacts", {"chest_point": [0.1]}, r"contacts.chest_point must hold 2 values"),
+    ("contacts", {"back_points": [0.1, 0.2]}, r"contacts.back_points\[0\] must hold 2 values"),
+    ("contacts", {"back_points": 5}, r"contacts.back_points must be a list"),
+    ("contacts", {"foot_regions": [[0.0, 1.0]]},
+     r"contacts.foot_regions\[0\] must hold 3 values \(start, end, count\)"),
+    ("contacts", {"foot_regions": []}, r"contacts.foot_regions must not be empty"),
+    ("contacts", {"back_points": []}, r"contacts.back_points must not be empty"),
+    ("contacts", {"friction": True}, r"contacts.friction must be a number, got True"),
+    ("contacts", {"knee_bolster": 0.5}, r"contacts.knee_bolster is a switch"),
+    ("muscles", {"activation_dynamics": 0}, r"muscles.activation_dynamics is a switch"),
+    ("contacts", {"thigh_count": 30.5}, r"contacts.thigh_count must be a whole number"),
+    ("muscles", {"max_force": 3.0}, r"muscles.max_force must be a list"),
+    ("integrator", {"min_step": 0.01}, r"integrator.min_step \(0.01\) must be below "
+                                      r"integrator.max_step"),
+    ("integrator", {"method": 2}, r"integrator.method must be a name"),
+])
+def test_fields_of_the_wrong_type_or_shape_are_refused_by_name(group, values, message):
+    """Every field is checked against its declared type when the record is built (from JSON,
+    ``replace`` or the constructor), so a mistake is named at once, not deep in a run."""
+    with pytest.raises(ValueError, match=message):
+        ModelParams().replace(**{group: values})
+    data = _plain(ModelParams())
+    data[group].update(values)
+    with pytest.raises(ValueError, match=message):
+        ModelParams.from_dict(data)
+
+
+def test_numbers_are_stored_as_their_declared_type():
+    """An int in a float field and a whole float in an int field are the same parameters, with
+    the same hash (a JSON file that writes 1 for 1.0 is not a different study)."""
+    p = ModelParams()
+    q = p.replace(contacts={"friction": 1, "thigh_count": 30.0})
+    assert q == p and q.hash == p.hash
+    assert type(q.contacts.friction) is float and type(q.contacts.thigh_count) is int
+    r = p.replace(contacts={"thigh_count": np.int64(30), "friction": np.float32(1.0)})
+    assert r.hash == p.hash
+
+
+def test_groups_must_be_records_and_partial_segments_keep_their_other_values():
+    with pytest.raises(ValueError, match="contacts must be a ContactParams record"):
+        ModelParams().replace(contacts=5)
+    with pytest.raises(ValueError, match="contacts must be a ContactParams record"):
+        ModelParams(contacts=5)
+    with pytest.raises(ValueError, match="body.hat must be a SegmentParams record"):
+        ModelParams().replace(body={"hat": 5})
+    default = ModelParams().body.hat
+    for p in (ModelParams().replace(body={"hat": {"mass": 60.0}}),
+              ModelParams.from_dict({"body": {"hat": {"mass": 60.0}}})):
+        assert p.body.hat.mass == 60.0
+        assert (p.body.hat.length, p.body.hat.com, p.body.hat.inertia) == (
+            default.length, default.com, default.inertia)
