@@ -147,6 +147,20 @@ def test_disabled_autoreset_needs_reset_mask():
     assert term.all() and np.array_equal(again, first) and np.all(first < 0.0)
 
 
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep", "Disabled"])
+@pytest.mark.parametrize("cls", [BrakeCrashVectorEnv, BrakePostureVectorEnv])
+def test_step_before_reset_is_refused_in_every_autoreset_mode(cls, mode):
+    venv = cls(num_envs=2, autoreset_mode=mode)
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        venv.step(np.zeros((2, 6), np.float32))
+    # ... and a partial reset leaves the others refused
+    venv.reset(seed=0, options={"reset_mask": np.array([True, False])})
+    with pytest.raises(RuntimeError, match=r"sub-environment\(s\) \[1\] were never reset"):
+        venv.step(np.zeros((2, 6), np.float32))
+    venv.reset(seed=0)
+    venv.step(np.zeros((2, 6), np.float32))
+
+
 def test_vector_bad_actions_raise_value_error():
     venv = BrakeCrashVectorEnv(num_envs=3)
     venv.reset(seed=0)

@@ -65,6 +65,7 @@ class _NativeVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * num_envs
         self._autoreset = np.zeros(num_envs, dtype=np.bool_)
         self._ended = np.ones(num_envs, dtype=np.bool_)
+        self._never_reset = np.ones(num_envs, dtype=np.bool_)
         self._all = np.arange(num_envs, dtype=np.int64)
         self._frames = FrameRecorder(self.core.scenario.params, human=False,
                                      title=type(self).__name__.replace("VectorEnv", "-v0"))
@@ -101,6 +102,7 @@ class _NativeVectorEnv(VectorEnv):
         self._after_reset(rows)
         self._autoreset[rows] = False
         self._ended[rows] = False
+        self._never_reset[rows] = False
         info: dict[str, Any] = {}
         self._reset_info(info, rows)
         return self.core.obs.copy(), info
@@ -111,6 +113,9 @@ class _NativeVectorEnv(VectorEnv):
     # ---- step ------------------------------------------------------------------------------
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                           dict[str, Any]]:
+        if self._never_reset.any():
+            raise RuntimeError(f"call reset() before step(): sub-environment(s) "
+                               f"{self._all[self._never_reset].tolist()} were never reset")
         stim = to_stimulation(actions, self.core.raw_stimulation, (self.num_envs,))
         core = self.core
         mode = self.autoreset_mode
