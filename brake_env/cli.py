@@ -115,14 +115,20 @@ def load_params_file(path: str | None) -> Any:
         raise CliError(f"bad params file {path}: {exc}") from None
 
 
-def load_pulse_file(path: str | None, units: str = "g") -> Any:
-    """The crash pulse of a CSV/EV5 file (the default half-sine for None); warnings (e.g. an
-    unexpected delta-v) go to stderr as ``brake-env: warning: ...``."""
+def load_pulse_file(path: str | None, units: str | None = None) -> Any:
+    """The crash pulse of a CSV/EV5 file (the default half-sine for None); ``units`` of a CSV's
+    acceleration (default g); warnings (e.g. an unexpected delta-v) go to stderr as
+    ``brake-env: warning: ...``."""
     from brake_env.pulse_files import PulseFileError, load_pulse
 
+    is_csv = path is not None and Path(path).suffix.lower() == ".csv"
+    if units is not None and not is_csv:
+        raise CliError("--pulse-units applies to a CSV pulse (--pulse FILE.csv) only; an EV5 "
+                       "download states its own units" if path else
+                       "--pulse-units needs --pulse FILE.csv (the default half-sine has no file)")
     if path is None:
         return None
-    kwargs = {"units": units} if Path(path).suffix.lower() == ".csv" else {}
+    kwargs = {"units": units or "g"} if is_csv else {}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -208,7 +214,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pulse", metavar="FILE",
                    help="crash pulse: CSV of time (s), acceleration, or an NHTSA EV5 header "
                         "(default: 61.5 km/h, 100 ms half-sine)")
-    p.add_argument("--pulse-units", choices=("g", "m/s^2"), default="g",
+    p.add_argument("--pulse-units", choices=("g", "m/s^2"),
                    help="acceleration units of a CSV pulse (default: g)")
     p.add_argument("--params", metavar="PARAMS.json",
                    help="model parameters (as written by 'brake-env params --out')")

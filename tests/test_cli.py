@@ -155,6 +155,13 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
     bad_pulse.write_text("time,accel\n0.0,1.0\n0.01,abc\n")
     short_pulse = tmp_path / "short.csv"
     short_pulse.write_text("0.0,1.0\n")
+    in_ms = tmp_path / "milliseconds.csv"        # a 61.5 km/h half-sine with time in ms
+    in_ms.write_text("".join(f"{1e3 * t},{-27.35 * math.sin(math.pi * t / 0.1)}\n"
+                             for t in np.linspace(0.0, 0.1, 101)))
+    ev5 = tmp_path / "test.ev5"
+    ev5.write_text("")
+    bad_anchor = tmp_path / "anchor.json"
+    bad_anchor.write_text(json.dumps({"belts": {"lap_anchor": 0.5}}))
     sim = ["simulate", "--stimulation"]
     return [
         ([*sim, "0.1", "0.2", "0.3"], "needs 6 values"),
@@ -168,6 +175,11 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
         ([*sim, *U, "--pulse", str(short_pulse)], str(short_pulse)),
         ([*sim, *U, "--pulse", str(tmp_path / "missing.csv")], "file not found"),
         ([*sim, *U, "--pulse", str(tmp_path / "pulse.txt")], "unsupported pulse file type"),
+        ([*sim, *U, "--pulse", str(in_ms)], "lasts 100 s after impact"),
+        ([*sim, *U, "--pulse-units", "m/s^2"], "--pulse-units needs --pulse FILE.csv"),
+        ([*sim, *U, "--pulse", str(ev5), "--pulse-units", "g"],
+         "--pulse-units applies to a CSV pulse"),
+        ([*sim, *U, "--params", str(bad_anchor)], "belts.lap_anchor must hold 2 values"),
         ([*sim, *U, "--params", str(bad_json)], "not valid JSON"),
         ([*sim, *U, "--params", str(bad_value)], "muscles.damping"),
         ([*sim, *U, "--params", str(unknown)], "muscels"),

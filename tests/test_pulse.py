@@ -272,7 +272,7 @@ def test_cfc_filter_rejects_bad_input(
 
 def write_csv(path: Path, t: np.ndarray, a: np.ndarray, header: str | None = None) -> Path:
     lines = [] if header is None else [header]
-    lines += [f"{ti:.6f},{ai:.9g}" for ti, ai in zip(t, a, strict=True)]
+    lines += [f"{ti:.10g},{ai:.9g}" for ti, ai in zip(t, a, strict=True)]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -289,6 +289,33 @@ def test_csv_units_and_header(tmp_path: Path, units: str, scale: float, header: 
     assert pulse.source["header"] == (None if header is None else ["time_s", "accel"])
     assert pulse.source["file"] == str(path)
     assert pulse.name == "pulse"
+
+
+@pytest.mark.parametrize(("mistake", "time_scale", "accel_scale", "units", "message"), [
+    ("time in ms", 1e3, 1.0, "m/s^2", r"lasts 100 s after impact"),
+    ("time in us", 1e-6, 1.0, "m/s^2", r"delta-v 1.5e-05 m/s"),
+    ("m/s^2 read as g", 1.0, 1.0, "g", r"\(529\.\d+ km/h\)"),
+    ("acceleration x 1e6", 1.0, 1e6, "m/s^2", r"delta-v 1\.5e\+07 m/s"),
+    ("sign flipped", 1.0, -1.0, "m/s^2", r"delta-v -15 m/s"),
+])
+def test_csv_implausible_pulses_are_refused_naming_the_likely_mistake(
+        tmp_path: Path, mistake: str, time_scale: float, accel_scale: float, units: str,
+        message: str) -> None:
+    t = np.arange(1001) * DT
+    path = write_csv(tmp_path / "pulse.csv", t * time_scale,
+                     half_sine(t, 15.0, 0.1) * accel_scale)
+    with pytest.raises(PulseFileError, match=message) as info:
+        load_csv_pulse(path, units=units)
+    assert str(path) in str(info.value) and "check_plausible=False" in str(info.value)
+    # ... unless the user says it is meant
+    assert load_csv_pulse(path, units=units, check_plausible=False).time.size == 1001
+
+
+def test_ev5_implausible_channel_is_refused(tmp_path: Path) -> None:
+    header = write_ev5(tmp_path, config="VTV")
+    with pytest.raises(PulseFileError, match=r"v01234\.002: delta-v .* outside the range"):
+        load_ev5_pulse(header, channel=2)          # the noise-only channel
+    assert load_ev5_pulse(header, channel=2, check_plausible=False).source["curno"] == 2
 
 
 def test_csv_bias_removal_and_time_shift(tmp_path: Path) -> None:
@@ -527,7 +554,8 @@ def test_ev5_location_preference(tmp_path: Path, locations: dict[int, str], expe
         for curno, loc in locations.items()
     }
     header = write_ev5(tmp_path, instrumentation=records, config="VTV")
-    assert load_ev5_pulse(header).source["curno"] == expected
+    # the choice of channel only: most of these synthetic channels are not plausible pulses
+    assert load_ev5_pulse(header, check_plausible=False).source["curno"] == expected
 
 
 def test_ev5_delta_v_mismatch_warns(tmp_path: Path) -> None:

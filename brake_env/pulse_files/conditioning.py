@@ -29,6 +29,16 @@ to about 1e-4 of its initial value within one period 1/CFC, so start-up transien
 have died out before the first real sample is reached.
 """
 
+PLAUSIBLE_DELTA_V_M_S = (1.0, 40.0)
+"""Range of a frontal crash pulse's delta-v (m/s; 3.6-144 km/h) that a loaded file must give:
+NHTSA's tests run at 8-90 km/h.  Outside it the file's units are almost surely wrong (time in
+ms, m/s^2 read as g) or its sign (x forward: a frontal pulse is negative)."""
+
+MAX_PULSE_DURATION_S = 2.0
+"""Longest pulse record accepted (s after impact): crash tests record 0.2-1 s, and the crash
+simulation runs for the whole record, so a record in milliseconds read as seconds would run
+for minutes."""
+
 # Relative spread of sample intervals accepted as uniform sampling, which the recursive CFC filter
 # assumes: wide enough for times printed with a few digits, far below a dropped sample (100 %).
 _UNIFORM_STEP_TOLERANCE = 0.01
@@ -143,3 +153,26 @@ def _condition(
         "time_shift_s": -impact,
     }
     return time[keep] - impact, acceleration[keep], info
+
+
+def check_plausible(path: Path, time: NDArray[np.float64],
+                    acceleration: NDArray[np.float64]) -> None:
+    """Refuse a conditioned pulse (t = 0 at impact, m/s^2) whose delta-v or duration no frontal
+    crash has (:data:`PLAUSIBLE_DELTA_V_M_S`, :data:`MAX_PULSE_DURATION_S`), naming the file,
+    the values and the likely mistake."""
+    from brake_env.model.pulse import integrated_delta_v
+
+    delta_v = integrated_delta_v(time, acceleration)
+    duration = float(time[-1])
+    low, high = PLAUSIBLE_DELTA_V_M_S
+    hint = ("check that time is in seconds and the acceleration units (g or m/s^2), and that a "
+            "frontal crash is negative (x points forward); load with check_plausible=False to "
+            "accept it anyway")
+    if duration > MAX_PULSE_DURATION_S:
+        raise PulseFileError(path, f"the pulse lasts {duration:.6g} s after impact, longer than "
+                                   f"any crash record ({MAX_PULSE_DURATION_S:g} s); {hint}")
+    if not low <= delta_v <= high:
+        raise PulseFileError(
+            path, f"delta-v {delta_v:.6g} m/s ({delta_v * 3.6:.6g} km/h) over {duration:.6g} s "
+                  f"is outside the range of frontal crashes, {low:g}-{high:g} m/s "
+                  f"({low * 3.6:g}-{high * 3.6:g} km/h); {hint}")

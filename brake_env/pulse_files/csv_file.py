@@ -14,6 +14,7 @@ import numpy as np
 from brake_env.model.pulse import STANDARD_GRAVITY, CrashPulse, integrated_delta_v
 from brake_env.pulse_files._text import _check_increasing, _is_number, _parse_number, _read_text
 from brake_env.pulse_files.conditioning import _condition
+from brake_env.pulse_files.conditioning import check_plausible as plausible
 from brake_env.pulse_files.errors import PathLike, PulseFileError
 
 # Acceleration units of a CSV column -> factor to m/s^2 (keys lower case).
@@ -30,6 +31,7 @@ def load_csv_pulse(
     remove_bias: bool = True,
     filter_cfc: float | None = None,
     name: str | None = None,
+    check_plausible: bool = True,
 ) -> CrashPulse:
     """Load a pulse from a CSV file of time (s) and vehicle x acceleration.
 
@@ -57,6 +59,9 @@ def load_csv_pulse(
         CSV pulses are usually already processed.
     name : str, optional
         Pulse name; default the file stem.
+    check_plausible : bool
+        Refuse a delta-v or duration that no frontal crash has
+        (``brake_env.pulse_files.conditioning.check_plausible``): the sign of wrong units.
 
     Returns
     -------
@@ -69,8 +74,8 @@ def load_csv_pulse(
         For an unknown ``units`` string or invalid column indices.
     PulseFileError
         If the file is missing or unreadable, has inconsistent or too few columns, fewer than two
-        data rows, a non-numeric or non-finite (NaN, inf) cell, or time that is not strictly
-        increasing.
+        data rows, a non-numeric or non-finite (NaN, inf) cell, time that is not strictly
+        increasing, or (``check_plausible``) an implausible delta-v or duration.
     """
     path = Path(path)
     unit_key = units.strip().lower()
@@ -121,6 +126,8 @@ def load_csv_pulse(
     time, acceleration, conditioning = _condition(
         path, time, acceleration, remove_bias=remove_bias, filter_cfc=filter_cfc
     )
+    if check_plausible:
+        plausible(path, time, acceleration)
     return CrashPulse(
         time=time,
         acceleration=acceleration,

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from brake_env.model.pulse import STANDARD_GRAVITY, CrashPulse, integrated_delta_v
 from brake_env.pulse_files._text import _check_increasing, _parse_number, _read_text
 from brake_env.pulse_files.conditioning import DEFAULT_CFC, _condition
+from brake_env.pulse_files.conditioning import check_plausible as plausible
 from brake_env.pulse_files.errors import PathLike, PulseFileError
 
 DEFAULT_DELTA_V_TOLERANCE = 0.15
@@ -68,6 +69,7 @@ def load_ev5_pulse(
     filter_cfc: float | None = DEFAULT_CFC,
     expected_delta_v: float | None = None,
     delta_v_tolerance: float = DEFAULT_DELTA_V_TOLERANCE,
+    check_plausible: bool = True,
 ) -> CrashPulse:
     """Load the vehicle pulse from an NHTSA EV5 ASCII test download (SPEC section 6).
 
@@ -100,6 +102,10 @@ def load_ev5_pulse(
         Expected velocity change (m/s), > 0.
     delta_v_tolerance : float
         Relative tolerance of the delta-v check, > 0.
+    check_plausible : bool
+        Refuse a delta-v or duration that no frontal crash has
+        (``brake_env.pulse_files.conditioning.check_plausible``): the sign of wrong units or of
+        a wrong channel, which the comparison with the test's speed only warns about.
 
     Returns
     -------
@@ -113,7 +119,8 @@ def load_ev5_pulse(
         If the header lacks an INSTRUMENTATION section or has a malformed record, no channel
         matches (the message lists the channels present), the channel file is missing, a line of
         it is not two numbers, it has fewer than two samples, non-increasing or non-uniform time,
-        or the units are not seconds and G's / m/s^2.
+        the units are not seconds and G's / m/s^2, or (``check_plausible``) the pulse's delta-v
+        or duration is implausible.
     ValueError
         If ``expected_delta_v`` or ``delta_v_tolerance`` is not positive.
     """
@@ -151,6 +158,8 @@ def load_ev5_pulse(
     time, acceleration, conditioning = _condition(
         channel_path, time, value * unit_scale, remove_bias=True, filter_cfc=filter_cfc
     )
+    if check_plausible:
+        plausible(channel_path, time, acceleration)
     delta_v = integrated_delta_v(time, acceleration)
     test = _first_record(sections, "TEST", TEST_FIELDS)
     expected, expected_origin = _expected_delta_v(test, expected_delta_v)
