@@ -14,6 +14,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 import typing
 from dataclasses import dataclass, field
 from typing import Any
@@ -653,6 +654,18 @@ _DATACLASS_FIELDS = {
 }
 
 
+def whole_number(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (a whole float is taken, True and "3" are not);
+    ValueError naming ``name``."""
+    if isinstance(value, numbers.Integral):
+        whole = not isinstance(value, bool)
+    else:
+        whole = isinstance(value, numbers.Real) and float(value).is_integer()
+    if not whole or value < minimum:
+        raise ValueError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+    return int(value)
+
+
 _HINT_CACHE: dict[type, dict[str, Any]] = {}
 
 
@@ -729,9 +742,7 @@ def _validate(p: ModelParams) -> None:
         if not value >= 0:
             raise ValueError(f"{path} must be >= 0, got {value!r}")
 
-    def count(path: str, value: Any, minimum: int) -> None:
-        if isinstance(value, bool) or int(value) != value or value < minimum:
-            raise ValueError(f"{path} must be a whole number >= {minimum}, got {value!r}")
+    count = whole_number
 
     for name in ("hat", "thigh", "shank", "foot"):
         seg = getattr(p.body, name)

@@ -46,10 +46,23 @@ def test_weight_defaults_come_from_the_rewards_module():
     (PostureConfig, "delta_v_range", (0.0, 1e9)),
     (PostureConfig, "ankle_weight", -1.0),
     (PostureConfig, "randomize_context", 1),
+    (PostureConfig, "target_pedal_force", True),
+    (PostureConfig, "target_pedal_force", "600"),
+    (CrashConfig, "delta_v_range", ("10", "20")),
+    (CrashConfig, "render_crash_substeps", "a"),
+    (CrashConfig, "render_crash_substeps", None),
+    (CrashConfig, "render_crash_substeps", 2.5),
 ])
 def test_bad_values_name_the_field(cls, field, value):
     with pytest.raises(ValueError, match=f"{cls.__name__}.{field}"):
         cls(**{field: value})
+
+
+@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("threads", ["a", 0, 1.5, True])
+def test_bad_thread_counts_are_named(env_id, threads):
+    with pytest.raises(ValueError, match="num_threads must be a whole number >= 1"):
+        gym.make(env_id, num_threads=threads)
 
 
 def test_unknown_option_lists_the_valid_ones():

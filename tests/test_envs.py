@@ -297,13 +297,21 @@ def test_posture_step_before_reset_raises():
 
 
 @pytest.mark.parametrize("bad", [np.full(6, np.nan), np.zeros(5), np.zeros((1, 6)), "brake",
-                                 [0, 0, 0, np.inf, 0, 0]])
+                                 [0, 0, 0, np.inf, 0, 0], ["0.1"] * 6, [True] * 6,
+                                 np.zeros(6, complex), None, [0.1, [0.2], 0, 0, 0, 0]])
 @pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
 def test_bad_actions_raise_value_error(env_id, bad):
     env = gym.make(env_id).unwrapped
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(bad)
+
+
+@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+def test_reset_options_must_be_a_dict(env_id):
+    env = gym.make(env_id).unwrapped
+    with pytest.raises(ValueError, match=r"reset options must be a dict \(or None\), got \[1, 2\]"):
+        env.reset(seed=0, options=[1, 2])
 
 
 def test_crash_determinism_same_seed_same_trajectory():

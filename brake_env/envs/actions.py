@@ -27,10 +27,14 @@ def to_stimulation(action: Any, raw_stimulation: bool, batch_shape: tuple[int, .
     """
     shape = (*batch_shape, N_MUSCLES)
     try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"action must be an array of shape {shape} of numbers "
-                         f"(stimulations of {', '.join(MUSCLE_NAMES)}), got {action!r}") from exc
+        a = np.asarray(action)
+    except (TypeError, ValueError):
+        a = np.empty(0, dtype=object)
+    # Real numbers only: numpy would read "0.1", True or 0.1+2j as numbers.
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"action must be an array of shape {shape} of real numbers "
+                         f"(stimulations of {', '.join(MUSCLE_NAMES)}), got {action!r}")
+    a = a.astype(np.float64, copy=False)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape} (one value per muscle: "
                          f"{', '.join(MUSCLE_NAMES)}), got shape {a.shape}")

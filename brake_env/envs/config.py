@@ -25,6 +25,7 @@ import numpy as np
 
 from brake_env.envs.rewards import CRASH_WEIGHT_DEFAULTS, POSTURE_WEIGHT_DEFAULTS
 from brake_env.model.pulse import DEFAULT_DELTA_V
+from brake_env.params import whole_number
 
 DEFAULT_TARGET_PEDAL_FORCE = 400.0
 """Target brake pedal force (N) of both environments."""
@@ -55,12 +56,21 @@ DEFAULT_RENDER_CRASH_SUBSTEPS = 10
 """Frames per control step during the crash with ``render_mode="rgb_array_list"``."""
 
 
+def _real(value: Any) -> float:
+    """A real number as a float; TypeError for anything else (True, "600" and 1j included,
+    which ``float`` would take or half-take)."""
+    if isinstance(value, bool | np.bool_ | str | bytes) or not isinstance(
+            value, int | float | np.integer | np.floating):
+        raise TypeError(value)
+    return float(value)
+
+
 def check_number(name: str, value: Any, low: float, high: float, *, open_low: bool = False
                  ) -> float:
     """``value`` as a float in [low, high] (or (low, high]); ValueError naming ``name``."""
     try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
+        v = _real(value)
+    except TypeError as exc:
         raise ValueError(f"{name} must be a number, got {value!r}") from exc
     ok = math.isfinite(v) and (low < v if open_low else low <= v) and v <= high
     if not ok:
@@ -72,7 +82,7 @@ def check_number(name: str, value: Any, low: float, high: float, *, open_low: bo
 def check_range(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
     """``value`` as a (low, high) pair within [low, high]; ValueError naming ``name``."""
     try:
-        a, b = (float(v) for v in value)
+        a, b = (_real(v) for v in value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a (low, high) pair of numbers, got {value!r}") from exc
     if not (math.isfinite(a) and math.isfinite(b) and low <= a <= b <= high):
@@ -217,11 +227,8 @@ class CrashConfig(_EnvConfig):
                                                   MAX_TIME_TO_IMPACT)
         out["observe_time_to_impact"] = _check_bool(f"{cls}.observe_time_to_impact",
                                                     self.observe_time_to_impact)
-        substeps = self.render_crash_substeps
-        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"{cls}.render_crash_substeps must be a whole number >= 1, got "
-                             f"{substeps!r}")
-        out["render_crash_substeps"] = int(substeps)
+        out["render_crash_substeps"] = whole_number(f"{cls}.render_crash_substeps",
+                                                    self.render_crash_substeps, 1)
         return out
 
     @property

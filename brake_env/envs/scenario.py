@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,10 +90,17 @@ class Scenario:
         return Context(ctx.target_pedal_force, dv, duration, ctx.custom)
 
 
+def options_dict(options: Any) -> dict[str, Any]:
+    """A copy of ``reset(options=...)`` as a dict (None: empty); ValueError if not a mapping."""
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a dict (or None), got {options!r}")
+    return dict(options or {})
+
+
 def check_reset_options(options: dict[str, Any] | None, allowed: tuple[str, ...], env_id: str
                         ) -> dict[str, Any]:
     """A copy of ``options``; ValueError naming the unknown keys."""
-    options = dict(options or {})
+    options = options_dict(options)
     unknown = set(options) - set(allowed)
     if unknown:
         raise ValueError(f"unknown reset option(s) {sorted(unknown)}; {env_id} accepts "

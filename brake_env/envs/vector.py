@@ -28,6 +28,7 @@ from brake_env.envs.crash import CrashCore
 from brake_env.envs.posture import PostureCore
 from brake_env.envs.rendering import FrameRecorder
 from brake_env.envs.rewards import CRASH_TERMS
+from brake_env.envs.scenario import options_dict
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import ModelParams
 
@@ -86,7 +87,7 @@ class _NativeVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"seed must be an int or a list of {n} seeds, got {seed!r}")
-        options = dict(options or {})
+        options = options_dict(options)
         mask = options.pop("reset_mask", None)
         if mask is None:
             rows = self._all

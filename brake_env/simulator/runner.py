@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from brake_env.params import whole_number
+
 CHUNKS_PER_THREAD = 4
 """Default row subsets per thread of :class:`ThreadRunner` (dynamic load balancing)."""
 
@@ -30,9 +32,7 @@ class ThreadRunner:
     def __init__(self, num_threads: int | None = None,
                  chunks_per_thread: int | None = CHUNKS_PER_THREAD):
         n = num_threads if num_threads is not None else (os.cpu_count() or 1)
-        if int(n) != n or n < 1:
-            raise ValueError(f"num_threads must be a positive integer, got {num_threads!r}")
-        self.num_threads = int(n)
+        self.num_threads = whole_number("num_threads", n, 1)
         self.chunks_per_thread = chunks_per_thread
         self._pool: ThreadPoolExecutor | None = None
 
