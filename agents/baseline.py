@@ -257,6 +257,7 @@ def _pulse_record(pulse: CrashPulse) -> dict[str, Any]:
 def _identity(n: int, seed: int, chunk_size: int, params: ModelParams,
               pulse: CrashPulse) -> dict[str, Any]:
     import brake_env
+    from brake_env.simulator.seated import code_digest
 
     return {
         "format": STUDY_FORMAT,
@@ -266,6 +267,8 @@ def _identity(n: int, seed: int, chunk_size: int, params: ModelParams,
         "params_hash": params.hash,
         "pulse_key": pulse_key(pulse),
         "brake_env_version": brake_env.__version__,
+        # chunks simulated by other physics code must not be combined with these
+        "code_digest": code_digest(),
     }
 
 
@@ -282,6 +285,7 @@ _IDENTITY_LABELS = {
     "params_hash": "model parameters (params hash)",
     "pulse_key": "crash pulse (pulse key)",
     "brake_env_version": "brake_env version",
+    "code_digest": "model and simulator source (code digest)",
 }
 
 

@@ -39,8 +39,11 @@ def stored_run(out: Path, record_name: str, identity: Mapping[str, Any],
 
     Raises ``error`` when the directory holds any of ``leftover_names`` without the record (not
     a run this program can resume), when the record is unreadable, or when the arguments differ
-    (the message names each differing argument by its label, with both values).  ``what``
-    names the run in messages ("a study", "a training run")."""
+    and the run has produced something (one of ``leftover_names`` is a file or a non-empty
+    folder; the message names each differing argument by its label, with both values).  A run
+    that failed before producing anything (e.g. on a typo in its inputs) is no run to keep:
+    other arguments start afresh there (None).  ``what`` names the run in messages ("a study",
+    "a training run")."""
     path = out / record_name
     if not path.exists():
         leftovers = [name for name in leftover_names if (out / name).exists()]
@@ -58,8 +61,15 @@ def stored_run(out: Path, record_name: str, identity: Mapping[str, Any],
                     "afresh") from None
     diffs = [f"{label}: {stored.get(key)!r} in the directory, {identity[key]!r} requested"
              for key, label in labels.items() if stored.get(key) != identity[key]]
+    if diffs and not any(_holds_something(out / name) for name in leftover_names):
+        return None
     if diffs:
         raise error(f"{out} already holds {what} with different arguments ("
                     + "; ".join(diffs) + "). Run it with its own arguments to resume it, "
                     "or use another --out directory")
     return record
+
+
+def _holds_something(path: Path) -> bool:
+    """A file, or a folder with anything in it."""
+    return path.is_file() or (path.is_dir() and any(path.iterdir()))

@@ -619,8 +619,10 @@ def _run(out: Path, record: dict[str, Any], hp: Hyperparams, algo: str, env_id: 
         try:
             model = cls(hp.policy, venv, seed=seed, verbose=verbose, device="cpu",
                         tensorboard_log=str(out / "tb"), **hp.algo_kwargs)
-        except TypeError as exc:
-            raise TrainError(f"{hp.source}: {exc}") from None
+        except (TypeError, ValueError, AssertionError) as exc:
+            # SB3 checks some values with assert (e.g. a learning rate that is not a number)
+            raise TrainError(f"{hp.source}: the {algo.upper()} arguments are not valid: "
+                             f"{type(exc).__name__}: {exc}") from None
         venv.seed(seed * MAX_ENVS)
     else:
         norm_path = _checkpoint_file(ckpt_dir, resume, "vecnormalize_", "pkl")
@@ -743,10 +745,24 @@ def load_trained(run_dir: str | os.PathLike[str], which: str = "final") -> Train
     folder, name = (out, MODEL) if which == "final" else (out / BEST_DIR, BEST_MODEL)
     if not (folder / name).exists():
         raise TrainError(f"{out} has no {which} model ({folder / name})")
-    model = _load_model(_algo_class(args["algo"]), folder / name)
+    try:
+        model = _load_model(_algo_class(args["algo"]), folder / name)
+    except Exception as exc:  # noqa: BLE001 - SB3 and zipfile raise many kinds on a bad file
+        raise TrainError(f"cannot load the {which} model {folder / name}: "
+                         f"{type(exc).__name__}: {exc}") from None
+    raw = args["hyperparams"]
+    normalized = _normalize(raw.get("normalize", False), raw.get("gamma"), str(out / RUN_JSON))
     normalizer = None
-    if (folder / VECNORMALIZE).exists():
-        with open(folder / VECNORMALIZE, "rb") as fh:
-            normalizer = pickle.load(fh)
-        normalizer.training = False
+    if normalized is not None:
+        if not (folder / VECNORMALIZE).exists():
+            raise TrainError(f"{folder / VECNORMALIZE} is missing: the run was trained on "
+                             "normalised observations, and its policy acts only through the "
+                             "statistics saved there")
+        try:
+            with open(folder / VECNORMALIZE, "rb") as fh:
+                normalizer = pickle.load(fh)
+            normalizer.training = False
+        except Exception as exc:  # noqa: BLE001 - unpickling a damaged file raises anything
+            raise TrainError(f"cannot load the normalisation statistics {folder / VECNORMALIZE}"
+                             f": {type(exc).__name__}: {exc}") from None
     return TrainedPolicy(model, normalizer, args["env_id"], dict(args["env_kwargs"]), record)

@@ -220,7 +220,7 @@ def test_resume_after_sigkill(reference, tmp_path):
     assert t["chunks_reused"] == before and t["chunks_computed"] == 5 - before
 
 
-def test_different_arguments_refused(reference, capsys):
+def test_different_arguments_refused(reference, capsys, monkeypatch):
     out, _ = reference
     stamp = _bytes(out / "trials.parquet")
     with pytest.raises(StudyError, match=r"seed: 3 in the directory, 4 requested"):
@@ -236,6 +236,12 @@ def test_different_arguments_refused(reference, capsys):
         run_study(out, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
                   pulse=half_sine_pulse(duration=0.09))
     assert isinstance(StudyError("x"), ValueError)
+    # the same arguments on other model or simulator code: its chunks are not mixed in
+    with monkeypatch.context() as mp:
+        mp.setattr("brake_env.simulator.seated.code_digest", lambda: "edited")
+        with pytest.raises(StudyError, match=r"model and simulator source \(code digest\): "
+                                             r"'[0-9a-f]{12}' in the directory, 'edited'"):
+            run_study(out, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
 
     capsys.readouterr()
     assert main(["study", "--n", "150", "--seed", str(SEED), "--chunk-size", str(CHUNK),
@@ -244,6 +250,16 @@ def test_different_arguments_refused(reference, capsys):
     assert err.startswith("brake-env: error: ") and "n (number of stimulation sets)" in err
     assert "Traceback" not in err
     assert _bytes(out / "trials.parquet") == stamp  # nothing was touched
+
+
+def test_a_study_that_produced_nothing_restarts_with_other_arguments(tmp_path):
+    """A manifest without chunks (the run failed or was stopped before its first chunk) is no
+    study to keep: other arguments start afresh in the directory."""
+    out = tmp_path / "s"
+    first = run_study(out, n=N, seed=SEED, chunk_size=CHUNK, progress=False, max_chunks=0)
+    assert not first.complete and first.chunks_done == 0
+    again = run_study(out, n=CHUNK, seed=SEED + 1, chunk_size=CHUNK, progress=False)
+    assert again.complete and again.n == CHUNK
 
 
 def test_bad_study_arguments(tmp_path, capsys):

@@ -126,6 +126,24 @@ def test_best_model_reloads_with_its_normalisation_and_reproduces_its_evaluation
         tr.load_trained(out, "last")
 
 
+def test_missing_or_damaged_run_files_are_named(ppo_runs, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(ppo_runs["a"][0], copy)
+    (copy / "vecnormalize.pkl").write_text("garbage\n")
+    with pytest.raises(tr.TrainError, match=r"cannot load the normalisation statistics .*"
+                                            r"vecnormalize\.pkl"):
+        tr.load_trained(copy)
+    (copy / "vecnormalize.pkl").unlink()
+    with pytest.raises(tr.TrainError, match=r"vecnormalize\.pkl is missing: the run was "
+                                            r"trained on normalised observations"):
+        tr.load_trained(copy)
+    (copy / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(tr.TrainError, match=r"cannot load the final model .*model\.zip"):
+        tr.load_trained(copy)
+
+
 def test_finished_run_is_not_trained_again(ppo_runs, small):
     out, summary = ppo_runs["a"]
     before = (out / "model.zip").read_bytes()
@@ -169,6 +187,15 @@ def test_bad_hyperparameters_name_the_file_and_key(tmp_path):
     typo = _yaml(tmp_path, SMALL + "  n_stepz: 3\n", "c.yml")
     with pytest.raises(tr.TrainError, match="n_stepz"):
         tr.train(tmp_path / "r", "ppo", "BrakePosture-v0", 8, 0, hyperparams_file=typo, **KW)
+    not_a_rate = _yaml(tmp_path, SMALL.replace("lin_1e-3", "abc"), "d.yml")
+    with pytest.raises(tr.TrainError, match=r"d\.yml \[BrakePosture-v0\]: the PPO arguments "
+                                            r"are not valid: AssertionError"):
+        tr.train(tmp_path / "r", "ppo", "BrakePosture-v0", 8, 0, hyperparams_file=not_a_rate,
+                 **KW)
+    # the failed runs produced nothing, so the corrected file trains in the same directory
+    fixed = tr.train(tmp_path / "r", "ppo", "BrakePosture-v0", 8, 0,
+                     hyperparams_file=_yaml(tmp_path, SMALL, "e.yml"), **KW)
+    assert fixed.num_timesteps >= 8
     with pytest.raises(tr.TrainError, match="unknown algorithm 'a2c'"):
         tr.train(tmp_path / "r2", "a2c", "BrakePosture-v0", 8, 0)
     with pytest.raises(tr.TrainError, match="steps must be a whole number >= 1"):
