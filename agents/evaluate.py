@@ -93,6 +93,13 @@ the step), time_from_impact (s, negative before impact), forces N, acceleration 
 applied stimulations u_* in [0, 1] and the running crash peaks (0 before impact)."""
 
 
+OUTPUT_FILES = ("evaluation.md", "episodes.csv", "evaluation.json", "risk_map_F_CF.png",
+                "risk_map_F_AJ.png", "predicted_vs_simulated.png", "timeseries.csv",
+                "timeseries.png")
+"""Every file an evaluation may write; those of an earlier evaluation in the same folder are
+removed first, so a BrakePosture-v0 evaluation never sits beside a BrakeCrash-v0 time series."""
+
+
 class EvaluationError(ValueError):
     """Bad evaluation arguments (unknown baseline, missing run or study...)."""
 
@@ -581,6 +588,8 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     study, fitted = _study(study_dir)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    for name in OUTPUT_FILES:
+        (out / name).unlink(missing_ok=True)
     if baseline is not None:
         # Only the posture search is per context; the crash search is over the seeds.
         contexts = (episode_contexts(env_id, kwargs, seeds) if env_id == "BrakePosture-v0"

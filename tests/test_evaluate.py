@@ -137,6 +137,12 @@ def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
         assert rows["reward"].sum() == pytest.approx(result.episodes["episode_return"].iloc[e])
         # stimulation 1 arrives after the neural delay (30 ms)
         assert rows["u_vasti"].iloc[0] < 0.5 and rows["u_vasti"].iloc[-1] == 1.0
+    # a posture evaluation into the same folder leaves no stale crash time series there
+    (tmp_path / "notes.txt").write_text("mine")
+    again = ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v0", episodes=2)
+    assert not (tmp_path / "timeseries.csv").exists() and not (tmp_path / "timeseries.png").exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "notes.txt") == sorted(
+        path.name for path in again.files.values())
 
 
 def test_trained_crash_policy_gets_its_time_series(tmp_path):
