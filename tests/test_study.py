@@ -318,3 +318,11 @@ def test_scheduler_unreachable(monkeypatch):
     with pytest.raises(StudyError, match="cannot connect to the Dask scheduler"):
         baseline._run_dask("tcp://127.0.0.1:1", [0], draw_stimulations(5, 0), 5, 5,
                            ModelParams(), half_sine_pulse(), "x", None, None, None, {})
+
+
+def test_scheduler_address_with_an_unknown_scheme_is_refused_at_once():
+    pytest.importorskip("distributed")
+    with pytest.raises(StudyError, match=r"bad Dask scheduler address 'foo://bar': unknown "
+                                         r"address scheme 'foo'"):
+        baseline._run_dask("foo://bar", [0], draw_stimulations(5, 0), 5, 5, ModelParams(),
+                           half_sine_pulse(), "x", None, None, None, {})

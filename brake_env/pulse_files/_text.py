@@ -51,6 +51,6 @@ def _check_increasing(
         i = int(np.argmax(steps <= 0.0)) + 1
         raise PulseFileError(
             path,
-            f"{unit} {lines[i]}: time {time[i]!r} s does not increase from the previous "
-            f"{time[i - 1]!r} s; time must be strictly increasing",
+            f"{unit} {lines[i]}: time {float(time[i])!r} s does not increase from the previous "
+            f"{float(time[i - 1])!r} s; time must be strictly increasing",
         )

@@ -41,6 +41,7 @@ from brake_env.simulator.derivative import (
     compile_model,
 )
 from brake_env.simulator.integrator import (
+    STATUS_MESSAGES,
     Schedule,
     integrate,
     no_end_evaluation,
@@ -176,8 +177,10 @@ def seated_state(params: ModelParams | None = None) -> np.ndarray:
         y = initial_state(params, model)
         status = _relax(y, model, params)
         if status != 0:
-            raise RuntimeError(f"the relaxed seated phase failed (status {status}) for "
-                               f"parameters {key}")
+            raise RuntimeError(
+                f"the relaxed seated phase could not be integrated ({STATUS_MESSAGES[status]}) "
+                f"with parameters {key}: the parameters leave no settled seated posture "
+                "(check the values changed from the defaults, e.g. with 'brake-env params')")
         _memory[key] = y.copy()
         if path is not None:
             try:
