@@ -742,8 +742,6 @@ def _validate(p: ModelParams) -> None:
         if not value >= 0:
             raise ValueError(f"{path} must be >= 0, got {value!r}")
 
-    count = whole_number
-
     for name in ("hat", "thigh", "shank", "foot"):
         seg = getattr(p.body, name)
         for attr in ("mass", "length", "inertia"):
@@ -786,7 +784,7 @@ def _validate(p: ModelParams) -> None:
         positive(f"contacts.{attr}", getattr(c, attr))
     for attr in ("friction", "thigh_damping", "back_damping", "thigh_offset"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
-    count("contacts.thigh_count", c.thigh_count, 2)
+    whole_number("contacts.thigh_count", c.thigh_count, 2)
     for name, what in (("foot_regions", "the feet could not touch the floor and toepan (no "
                                         "pedal force)"),
                        ("back_points", "the back could not touch the seat back")):
@@ -794,7 +792,7 @@ def _validate(p: ModelParams) -> None:
             raise ValueError(f"contacts.{name} must not be empty: {what}")
     for k, region in enumerate(c.foot_regions):
         start, end, n_elements = region
-        count(f"contacts.foot_regions[{k}] count", n_elements, 1)
+        whole_number(f"contacts.foot_regions[{k}] count", n_elements, 1)
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
@@ -845,7 +843,7 @@ def _validate(p: ModelParams) -> None:
                  "atol_activation", "max_step", "max_step_crash", "min_step",
                  "pulse_sample_dt"):
         positive(f"integrator.{attr}", getattr(it, attr))
-    count("integrator.max_steps", it.max_steps, 1)
+    whole_number("integrator.max_steps", it.max_steps, 1)
     for attr in ("max_step", "max_step_crash"):
         if not it.min_step < getattr(it, attr):
             raise ValueError(f"integrator.min_step ({it.min_step!r}) must be below "

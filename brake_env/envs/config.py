@@ -59,8 +59,7 @@ DEFAULT_RENDER_CRASH_SUBSTEPS = 10
 def _real(value: Any) -> float:
     """A real number as a float; TypeError for anything else (True, "600" and 1j included,
     which ``float`` would take or half-take)."""
-    if isinstance(value, bool | np.bool_ | str | bytes) or not isinstance(
-            value, int | float | np.integer | np.floating):
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise TypeError(value)
     return float(value)
 
