@@ -315,3 +315,24 @@ def test_acceptance_flags_are_the_spec_limits():
     for (bf, hd, hat), flags in cases:
         diag[[D_BF, D_HD, D_HAT_HEIGHT]] = bf, hd, hat
         assert rejection_flags(diag, protocol) == flags, (bf, hd, hat)
+
+
+@pytest.mark.parametrize("slack", [0.0, 0.025])
+def test_belts_lock_at_the_anchor_to_point_distance_plus_the_slack(slack):
+    """SPEC section 4: at impact each belt's rest length becomes the distance from its vehicle
+    anchor to its body point (lap: abdomen, shoulder: sternum; HAT frame), plus the slack; the
+    trial's record shows the stretch -slack at that instant."""
+    params = ModelParams().replace(belts={"slack": slack})
+    trial = simulate_trial(STIMULATION, params, record=True)
+    belts = params.belts
+    q = trial.impact_state[:9]
+    expected = [math.dist(anchor, world(q, 0, *point)) + slack
+                for anchor, point in ((belts.lap_anchor, belts.lap_point),
+                                      (belts.shoulder_anchor, belts.shoulder_point))]
+    locked = belt_rest_lengths(trial.impact_state, compile_model(params), slack)
+    assert locked == pytest.approx([*expected, 0.0, 0.0], abs=1e-12)
+    assert min(expected) > 0.3                     # the belts span the body, not a point
+    frame = trial.record.to_frame().iloc[trial.record.impact_index]
+    assert frame["time"] == pytest.approx(params.protocol.impact_time)
+    assert frame["lap_belt_stretch"] == pytest.approx(-slack, abs=1e-12)
+    assert frame["shoulder_belt_stretch"] == pytest.approx(-slack, abs=1e-12)
