@@ -588,8 +588,8 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     study, fitted = _study(study_dir)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for name in OUTPUT_FILES:
-        (out / name).unlink(missing_ok=True)
+    for stale in OUTPUT_FILES:
+        (out / stale).unlink(missing_ok=True)
     if baseline is not None:
         # Only the posture search is per context; the crash search is over the seeds.
         contexts = (episode_contexts(env_id, kwargs, seeds) if env_id == "BrakePosture-v0"

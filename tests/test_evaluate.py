@@ -143,6 +143,7 @@ def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
     assert not (tmp_path / "timeseries.csv").exists() and not (tmp_path / "timeseries.png").exists()
     assert sorted(p.name for p in tmp_path.iterdir() if p.name != "notes.txt") == sorted(
         path.name for path in again.files.values())
+    assert "# Evaluation: max on BrakePosture-v0" in (tmp_path / "evaluation.md").read_text()
 
 
 def test_trained_crash_policy_gets_its_time_series(tmp_path):
