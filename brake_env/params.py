@@ -269,7 +269,11 @@ class ContactParams:
     trunk_thigh_stop_depth: float = 0.10
     """Penetration (m) beyond which the compressed abdomen stiffens."""
     trunk_thigh_stop_stiffness: float = 150000.0
-    """Added stiffness (N/m, per point and thigh) beyond the stop depth."""
+    """Added stiffness (N/m, per point and thigh) beyond the stop depth: restraints.md's
+    300 kN/m over both thighs, as the initial slope of a progressive stop
+    k e (1 + (e / w)^2) (w = ``brake_env.simulator.derivative.TRUNK_STOP_WIDTH``, 0.02 m), so
+    that the compressed abdomen stiffens toward bone-on-bone contact instead of letting any
+    force drive the trunk through (restraints.md gives only the linear term)."""
     knee_bolster: bool = False
     """[optional, off] Knee-bolster contact: the front of each knee against
     ``cabin.knee_bolster`` (the publication has none; restraints.md section 6)."""
