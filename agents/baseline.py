@@ -674,11 +674,13 @@ def _run_dask(scheduler: Any, todo: list[int], stimulations: np.ndarray, n: int,
         from distributed.comm import parse_address
         from distributed.comm.registry import get_backend
 
-        try:
-            # A bad address is refused here: a Client that fails on it hangs in its destructor.
-            get_backend(parse_address(str(scheduler))[0])
-        except ValueError as exc:
-            raise StudyError(f"bad Dask scheduler address {scheduler!r}: {exc}") from None
+        if isinstance(scheduler, str):
+            try:
+                # A bad address is refused here: a Client that fails on it hangs in its
+                # destructor.  (Cluster objects are passed to the Client as they are.)
+                get_backend(parse_address(scheduler)[0])
+            except ValueError as exc:
+                raise StudyError(f"bad Dask scheduler address {scheduler!r}: {exc}") from None
         try:
             client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:

@@ -47,7 +47,7 @@ def _add_study_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_study(args: argparse.Namespace) -> int:
     params = load_params_file(args.params)
-    pulse = load_pulse_file(args.pulse, args.pulse_units)
+    pulse = load_pulse_file(args.pulse, args.pulse_units, not args.no_pulse_check)
     from agents.baseline import StudyError, run_study
 
     try:

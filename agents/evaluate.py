@@ -97,7 +97,8 @@ OUTPUT_FILES = ("evaluation.md", "episodes.csv", "evaluation.json", "risk_map_F_
                 "risk_map_F_AJ.png", "predicted_vs_simulated.png", "timeseries.csv",
                 "timeseries.png")
 """Every file an evaluation may write; those of an earlier evaluation in the same folder are
-removed first, so a BrakePosture-v0 evaluation never sits beside a BrakeCrash-v0 time series."""
+removed before the new ones are written (once the episodes have been played), so a
+BrakePosture-v0 evaluation never sits beside a BrakeCrash-v0 time series."""
 
 
 class EvaluationError(ValueError):
@@ -588,8 +589,6 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     study, fitted = _study(study_dir)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in OUTPUT_FILES:
-        (out / stale).unlink(missing_ok=True)
     if baseline is not None:
         # Only the posture search is per context; the crash search is over the seeds.
         contexts = (episode_contexts(env_id, kwargs, seeds) if env_id == "BrakePosture-v0"
@@ -599,6 +598,9 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     crash = env_id == "BrakeCrash-v0"
     summaries, series = play(env_id, kwargs, policy, seeds, record_series=crash)
     frame = _episode_frame(summaries, seeds, name, study, fitted)
+    # Only now that the new evaluation exists: a failed one leaves the earlier files alone.
+    for stale in OUTPUT_FILES:
+        (out / stale).unlink(missing_ok=True)
     files: dict[str, Path] = {}
     frame.to_csv(out / "episodes.csv", index=False)
     files["episodes.csv"] = out / "episodes.csv"

@@ -116,6 +116,7 @@ VECNORMALIZE = "vecnormalize.pkl"
 CHECKPOINT_DIR = "checkpoints"
 BEST_DIR = "best"
 BEST_MODEL = "best_model.zip"
+TB_DIR = "tb"
 MODELS = ("final", "best")
 """Which model of a run to load: the final one or the EvalCallback's best."""
 EVAL_CSV = "eval.csv"
@@ -357,8 +358,9 @@ _IDENTITY_LABELS = {
 
 def _check_run_dir(out: Path, identity: dict[str, Any]) -> dict[str, Any] | None:
     """The stored run record if its arguments match ``identity``; None for a new directory."""
-    return stored_run(out, RUN_JSON, identity, _IDENTITY_LABELS, (MODEL, CHECKPOINT_DIR),
-                      "a training run", TrainError)
+    return stored_run(out, RUN_JSON, identity, _IDENTITY_LABELS,
+                      (MODEL, CHECKPOINT_DIR, EVAL_CSV, BEST_DIR, TB_DIR), "a training run",
+                      TrainError)
 
 
 def _checkpoint_file(directory: Path, steps: int, kind: str, ext: str) -> Path:
@@ -618,7 +620,7 @@ def _run(out: Path, record: dict[str, Any], hp: Hyperparams, algo: str, env_id: 
             venv = VecNormalize(venv, **hp.normalize)
         try:
             model = cls(hp.policy, venv, seed=seed, verbose=verbose, device="cpu",
-                        tensorboard_log=str(out / "tb"), **hp.algo_kwargs)
+                        tensorboard_log=str(out / TB_DIR), **hp.algo_kwargs)
         except (TypeError, ValueError, AssertionError) as exc:
             # SB3 checks some values with assert (e.g. a learning rate that is not a number)
             raise TrainError(f"{hp.source}: the {algo.upper()} arguments are not valid: "
@@ -629,7 +631,7 @@ def _run(out: Path, record: dict[str, Any], hp: Hyperparams, algo: str, env_id: 
         if hp.normalize is not None:
             venv = VecNormalize.load(str(norm_path), venv)
         model = _load_model(cls, _checkpoint_file(ckpt_dir, resume, "", "zip"), env=venv,
-                            tensorboard_log=str(out / "tb"))
+                            tensorboard_log=str(out / TB_DIR))
         buffer = _checkpoint_file(ckpt_dir, resume, "replay_buffer_", "pkl")
         if hasattr(model, "replay_buffer") and buffer.exists():
             model.load_replay_buffer(str(buffer))

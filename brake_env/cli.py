@@ -115,20 +115,23 @@ def load_params_file(path: str | None) -> Any:
         raise CliError(f"bad params file {path}: {exc}") from None
 
 
-def load_pulse_file(path: str | None, units: str | None = None) -> Any:
+def load_pulse_file(path: str | None, units: str | None = None, check: bool = True) -> Any:
     """The crash pulse of a CSV/EV5 file (the default half-sine for None); ``units`` of a CSV's
-    acceleration (default g); warnings (e.g. an unexpected delta-v) go to stderr as
-    ``brake-env: warning: ...``."""
+    acceleration (default g); ``check``: refuse an implausible delta-v or duration; warnings
+    (e.g. an unexpected delta-v) go to stderr as ``brake-env: warning: ...``."""
     from brake_env.pulse_files import PulseFileError, load_pulse
 
-    is_csv = path is not None and Path(path).suffix.lower() == ".csv"
-    if units is not None and not is_csv:
-        raise CliError("--pulse-units applies to a CSV pulse (--pulse FILE.csv) only; an EV5 "
-                       "download states its own units" if path else
-                       "--pulse-units needs --pulse FILE.csv (the default half-sine has no file)")
+    suffix = Path(path).suffix.lower() if path is not None else None
+    if units is not None and path is None:
+        raise CliError("--pulse-units needs --pulse FILE.csv (the default half-sine has no file)")
+    if units is not None and suffix == ".ev5":
+        raise CliError("--pulse-units applies to a CSV pulse only; an EV5 download states its "
+                       "own units")
     if path is None:
         return None
-    kwargs = {"units": units or "g"} if is_csv else {}
+    kwargs: dict[str, Any] = {"check_plausible": check}
+    if suffix == ".csv":
+        kwargs["units"] = units or "g"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -216,6 +219,9 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
                         "(default: 61.5 km/h, 100 ms half-sine)")
     p.add_argument("--pulse-units", choices=("g", "m/s^2"),
                    help="acceleration units of a CSV pulse (default: g)")
+    p.add_argument("--no-pulse-check", action="store_true",
+                   help="load a pulse file whose delta-v (1-40 m/s) or duration (2 s) no "
+                        "frontal crash has")
     p.add_argument("--params", metavar="PARAMS.json",
                    help="model parameters (as written by 'brake-env params --out')")
 
@@ -254,7 +260,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     plot_path = None
     if args.plot:
         plot_path = check_output_path(args.plot, "plot file", _plot_formats())
-    pulse = load_pulse_file(args.pulse, args.pulse_units)
+    pulse = load_pulse_file(args.pulse, args.pulse_units, not args.no_pulse_check)
 
     from brake_env.simulator.trial import pulse_key, simulate_trial
 

@@ -142,6 +142,19 @@ def test_simulate_csv_pulse(tmp_path, capsys):
     assert all(data["peaks"][f"t_{k}"] <= 0.14 + 1e-9 for k in ("F_RF", "F_AJ"))
 
 
+def test_simulate_implausible_pulse_with_no_pulse_check(tmp_path, capsys):
+    """A sign-flipped pulse (a rear impact) is refused, and simulated when asked for."""
+    t = np.linspace(0.0, 0.1, 101)
+    path = tmp_path / "flipped.csv"
+    path.write_text("".join(f"{a},{27.35 * math.sin(math.pi * a / 0.1)}\n" for a in t))
+    argv = ["simulate", "--stimulation", *U, "--pulse", str(path), "--json"]
+    assert main(argv) == 2
+    assert "delta-v -17.0" in capsys.readouterr().err
+    assert main([*argv, "--no-pulse-check"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["pulse"]["name"] == "flipped"
+
+
 def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
     bad_json = tmp_path / "bad.json"
     bad_json.write_text("{not json")
@@ -179,6 +192,8 @@ def _bad_inputs(tmp_path: Path) -> list[tuple[list[str], str]]:
         ([*sim, *U, "--pulse-units", "m/s^2"], "--pulse-units needs --pulse FILE.csv"),
         ([*sim, *U, "--pulse", str(ev5), "--pulse-units", "g"],
          "--pulse-units applies to a CSV pulse"),
+        ([*sim, *U, "--pulse", str(tmp_path / "pulse.txt"), "--pulse-units", "g"],
+         "unsupported pulse file type"),
         ([*sim, *U, "--params", str(bad_anchor)], "belts.lap_anchor must hold 2 values"),
         ([*sim, *U, "--params", str(bad_json)], "not valid JSON"),
         ([*sim, *U, "--params", str(bad_value)], "muscles.damping"),

@@ -65,6 +65,14 @@ def test_bad_thread_counts_are_named(env_id, threads):
         gym.make(env_id, num_threads=threads)
 
 
+def test_numbers_of_any_real_type_are_taken():
+    import fractions
+
+    for value in (np.array(600.0), np.float32(600.0), np.int64(600), fractions.Fraction(600)):
+        assert PostureConfig(target_pedal_force=value).target_pedal_force == 600.0
+    assert CrashConfig(delta_v_range=(np.array(10.0), 20)).delta_v_range == (10.0, 20.0)
+
+
 def test_unknown_option_lists_the_valid_ones():
     with pytest.raises(ValueError, match=r"has no option\(s\) \['tracking_wieght'\].*neural_delay"):
         gym.make("BrakeCrash-v0", tracking_wieght=1.0)

@@ -144,6 +144,12 @@ def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir() if p.name != "notes.txt") == sorted(
         path.name for path in again.files.values())
     assert "# Evaluation: max on BrakePosture-v0" in (tmp_path / "evaluation.md").read_text()
+    # ... and an evaluation that fails leaves the earlier one as it was
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(ValueError, match="target_pedal_forse"):
+        ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v0", episodes=2,
+                    env_kwargs={"target_pedal_forse": 500.0})
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 def test_trained_crash_policy_gets_its_time_series(tmp_path):

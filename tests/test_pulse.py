@@ -313,7 +313,8 @@ def test_csv_implausible_pulses_are_refused_naming_the_likely_mistake(
 
 def test_ev5_implausible_channel_is_refused(tmp_path: Path) -> None:
     header = write_ev5(tmp_path, config="VTV")
-    with pytest.raises(PulseFileError, match=r"v01234\.002: delta-v .* outside the range"):
+    with pytest.raises(PulseFileError, match=r"v01234\.002: delta-v .* outside the range.*"
+                                             r"choose another of the channels"):
         load_ev5_pulse(header, channel=2)          # the noise-only channel
     assert load_ev5_pulse(header, channel=2, check_plausible=False).source["curno"] == 2
 

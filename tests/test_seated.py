@@ -329,6 +329,22 @@ def test_seated_state_is_cached(seated):
     assert seated_state(ModelParams.from_json(params.to_json())).tobytes() == y.tobytes()
 
 
+def test_code_digest_ignores_docstrings_and_comments_but_not_code():
+    import ast
+
+    from brake_env.simulator.seated import _without_docstrings
+
+    def digest(source):
+        return ast.dump(_without_docstrings(ast.parse(source)))
+
+    base = 'def f(x):\n    """Twice x."""\n    return 2 * x  # why\n\nK = 1.0\n"""K\'s unit."""\n'
+    assert digest(base) == digest(base.replace("Twice x.", "Double").replace("# why", ""))
+    assert digest(base) == digest(base.replace('"""K\'s unit."""', ""))
+    assert digest(base) != digest(base.replace("2 * x", "3 * x"))
+    assert digest(base) != digest(base.replace("K = 1.0", "K = 1.5"))
+    assert digest('def f():\n    """Only a docstring."""\n') == digest("def f():\n    pass\n")
+
+
 def test_parameter_change_changes_hash_and_cache_key(cache_dir):
     from brake_env.simulator.seated import _cache_file
 

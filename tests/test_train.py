@@ -144,6 +144,19 @@ def test_missing_or_damaged_run_files_are_named(ppo_runs, tmp_path):
         tr.load_trained(copy)
 
 
+def test_a_run_with_evaluations_but_no_checkpoint_keeps_its_arguments(ppo_runs, small, tmp_path):
+    """Evaluations come before the first checkpoint: a run stopped between them has results
+    (eval.csv, best/, tb/) that other arguments must not be mixed with."""
+    import shutil
+
+    stopped = tmp_path / "stopped"
+    stopped.mkdir()
+    for name in ("run.json", "eval.csv"):
+        shutil.copy(ppo_runs["a"][0] / name, stopped / name)
+    with pytest.raises(tr.TrainError, match=r"seed \(--seed\): 3 in the directory, 5 requested"):
+        tr.train(stopped, "ppo", "BrakePosture-v0", 64, 5, hyperparams_file=small, **KW)
+
+
 def test_finished_run_is_not_trained_again(ppo_runs, small):
     out, summary = ppo_runs["a"]
     before = (out / "model.zip").read_bytes()

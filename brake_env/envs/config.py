@@ -18,6 +18,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -57,9 +58,11 @@ DEFAULT_RENDER_CRASH_SUBSTEPS = 10
 
 
 def _real(value: Any) -> float:
-    """A real number as a float; TypeError for anything else (True, "600" and 1j included,
-    which ``float`` would take or half-take)."""
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+    """A real number (a 0-d real array too) as a float; TypeError for anything else (True,
+    "600" and 1j included, which ``float`` would take or half-take)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "fiu":
+        return float(value)
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise TypeError(value)
     return float(value)
 

@@ -156,18 +156,18 @@ def _condition(
 
 
 def check_plausible(path: Path, time: NDArray[np.float64],
-                    acceleration: NDArray[np.float64]) -> None:
+                    acceleration: NDArray[np.float64], remedy: str = "") -> None:
     """Refuse a conditioned pulse (t = 0 at impact, m/s^2) whose delta-v or duration no frontal
     crash has (:data:`PLAUSIBLE_DELTA_V_M_S`, :data:`MAX_PULSE_DURATION_S`), naming the file,
-    the values and the likely mistake."""
+    the values, the likely mistake and ``remedy`` (a reader's own advice)."""
     from brake_env.model.pulse import integrated_delta_v
 
     delta_v = integrated_delta_v(time, acceleration)
     duration = float(time[-1])
     low, high = PLAUSIBLE_DELTA_V_M_S
     hint = ("check that time is in seconds and the acceleration units (g or m/s^2), and that a "
-            "frontal crash is negative (x points forward); load with check_plausible=False to "
-            "accept it anyway")
+            f"frontal crash is negative (x points forward){remedy}; load with "
+            "check_plausible=False (--no-pulse-check) to accept it anyway")
     if duration > MAX_PULSE_DURATION_S:
         raise PulseFileError(path, f"the pulse lasts {duration:.6g} s after impact, longer than "
                                    f"any crash record ({MAX_PULSE_DURATION_S:g} s); {hint}")

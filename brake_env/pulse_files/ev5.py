@@ -159,7 +159,9 @@ def load_ev5_pulse(
         channel_path, time, value * unit_scale, remove_bias=True, filter_cfc=filter_cfc
     )
     if check_plausible:
-        plausible(channel_path, time, acceleration)
+        plausible(channel_path, time, acceleration,
+                  f", or choose another of the channels {[c.curno for c in candidates]} "
+                  "with channel=CURNO")
     delta_v = integrated_delta_v(time, acceleration)
     test = _first_record(sections, "TEST", TEST_FIELDS)
     expected, expected_origin = _expected_delta_v(test, expected_delta_v)

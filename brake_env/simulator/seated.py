@@ -8,6 +8,7 @@ penetration), and settles under gravity with every muscle at the stimulation flo
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import os
@@ -120,16 +121,29 @@ def initial_state(params: ModelParams, model: CompiledModel | None = None) -> np
 
 @functools.cache
 def code_digest() -> str:
-    """Digest of the model and simulator source: a cached seated state is only valid for the
-    code that computed it, not just for its parameters."""
+    """Digest of the model and simulator code (``model/``, ``simulator/``, ``params.py``): a
+    cached seated state, or a study's chunks, are only valid for the code that computed them,
+    not just for its parameters.  It digests each module's syntax tree without docstrings, so
+    comments, docstrings and layout do not count."""
     package = Path(__file__).resolve().parent.parent
+    paths = [*sorted((package / "model").glob("*.py")),
+             *sorted((package / "simulator").glob("*.py")), package / "params.py"]
     h = hashlib.sha256()
-    for folder in ("model", "simulator"):
-        for path in sorted((package / folder).glob("*.py")):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
-    h.update((package / "params.py").read_bytes())
+    for path in paths:
+        h.update(path.name.encode())
+        h.update(ast.dump(_without_docstrings(ast.parse(path.read_bytes()))).encode())
     return h.hexdigest()[:12]
+
+
+def _without_docstrings(tree: ast.Module) -> ast.Module:
+    """The tree with every docstring (and attribute docstring: a string statement) removed."""
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list):
+            kept = [stmt for stmt in body if not (isinstance(stmt, ast.Expr) and isinstance(
+                stmt.value, ast.Constant) and isinstance(stmt.value.value, str))]
+            node.body = kept or [ast.Pass()]
+    return tree
 
 
 def _relax(y: np.ndarray, model: CompiledModel, params: ModelParams) -> int:
