@@ -683,8 +683,8 @@ def _hints(cls: type) -> dict[str, Any]:
 def _conform(value: Any, hint: Any, path: str) -> Any:
     """``value`` as the record stores the declared type ``hint`` (a float field holds a float, so
     ``1`` and ``1.0`` give one hash; a whole float in an int field becomes an int; tuples of the
-    declared length), or a ValueError naming the parameter.  Nested records are conformed field
-    by field."""
+    declared length; numbers finite), or a ValueError naming the parameter.  Nested records are
+    conformed field by field."""
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, hint):
             raise ValueError(f"{path} must be a {hint.__name__} record (an object of its "
@@ -715,6 +715,8 @@ def _conform(value: Any, hint: Any, path: str) -> Any:
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{path} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{path} must be a finite number, got {value!r}")
     if hint is int:
         if isinstance(value, float) and not value.is_integer():
             raise ValueError(f"{path} must be a whole number, got {value!r}")
@@ -722,21 +724,9 @@ def _conform(value: Any, hint: Any, path: str) -> Any:
     return float(value)
 
 
-def _check_finite(value: Any, path: str) -> None:
-    """Every number anywhere in the (conformed) record must be finite."""
-    if dataclasses.is_dataclass(value):
-        for f in dataclasses.fields(value):
-            _check_finite(getattr(value, f.name), f"{path}.{f.name}" if path else f.name)
-    elif isinstance(value, tuple):
-        for k, item in enumerate(value):
-            _check_finite(item, f"{path}[{k}]")
-    elif isinstance(value, float) and not math.isfinite(value):
-        raise ValueError(f"{path} must be a finite number, got {value!r}")
-
-
 def _validate(p: ModelParams) -> None:
-    """Reject values that cannot be physical, naming the parameter."""
-    _check_finite(p, "")
+    """Reject values that cannot be physical, naming the parameter (the record is conformed:
+    every number is finite and of its declared type)."""
 
     def positive(path: str, value: float) -> None:
         if not value > 0:
@@ -779,7 +769,7 @@ def _validate(p: ModelParams) -> None:
         raise ValueError("passive.range_of_motion_deg must hold (lower, upper) for hip, knee and "
                          "ankle")
     for joint, bounds in zip(("hip", "knee", "ankle"), pa.range_of_motion_deg, strict=True):
-        if len(bounds) != 2 or not bounds[0] < bounds[1]:
+        if not bounds[0] < bounds[1]:
             raise ValueError(f"passive.range_of_motion_deg ({joint}) must be (lower, upper) with "
                              f"lower < upper, got {bounds!r}")
     c = p.contacts
