@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -34,14 +35,22 @@ def to_stimulation(action: Any, raw_stimulation: bool, batch_shape: tuple[int, .
     if a.dtype.kind not in "fiu":
         raise ValueError(f"action must be an array of shape {shape} of real numbers "
                          f"(stimulations of {', '.join(MUSCLE_NAMES)}), got {action!r}")
-    a = a.astype(np.float64, copy=False)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape} (one value per muscle: "
                          f"{', '.join(MUSCLE_NAMES)}), got shape {a.shape}")
+    if not batch_shape:
+        # One action: six Python floats are cheaper than four ufunc calls, which cost a
+        # single environment's step a twentieth of its time.  Same IEEE arithmetic, same bits.
+        values = a.tolist()
+        if not all(map(math.isfinite, values)):
+            raise ValueError(f"action must be finite, got {values}")
+        if not raw_stimulation:
+            values = [(x + 1.0) * 0.5 for x in values]
+        return np.array([0.0 if x <= 0.0 else 1.0 if x >= 1.0 else x for x in values])
+    a = a.astype(np.float64, copy=False)
     if not np.isfinite(a).all():
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    # The ufuncs rather than np.clip: a single environment's step is short enough that
-    # np.clip's dispatch costs a tenth of it.
+    # The ufuncs rather than np.clip, whose dispatch costs twice as much.
     stimulation = np.maximum(a, 0.0) if raw_stimulation else np.maximum((a + 1.0) * 0.5, 0.0)
     return np.minimum(stimulation, 1.0, out=stimulation)
 

@@ -47,9 +47,13 @@ RESET_OPTIONS = ("time_to_impact", *CONTEXT_OPTIONS)
 RECORD_MARGIN = 4
 """Recorded states per control step beyond the render substeps (the step's ends)."""
 
-_REWARD_KEYS = tuple(f"reward_{name}" for name in CRASH_TERMS)
-_PEAK_KEYS = tuple(f"peak_{name}" for name in PEAK_NAMES)
-"""Info keys of the reward terms and the crash peaks, in the order of their arrays."""
+_INFO_KEYS = ("time", "time_to_impact", "impacted", "pedal_force", "heel_distance",
+              "hat_com_height", "vehicle_acceleration", "target_pedal_force", "stimulation",
+              *(f"peak_{name}" for name in PEAK_NAMES), "unstable")
+_STEP_INFO_KEYS = (*(f"reward_{name}" for name in CRASH_TERMS), *_INFO_KEYS)
+"""Info keys of :meth:`CrashCore.info_row` before the pre-impact variables, without and with
+the reward terms (first, in the order of their array)."""
+_NO_PEAKS = (0.0,) * N_PEAKS
 
 
 def observation_table(params: ModelParams) -> list[tuple[str, str, float, float, float, float]]:
@@ -266,39 +270,32 @@ class CrashCore:
 
     def info_row(self, i: int, stepped: bool) -> dict[str, Any]:
         """The info dict of row i (reward terms only after a step): the entries of
-        :meth:`info_arrays` for that row as Python scalars, built from the row's scalars
-        (a single environment's step is short enough that twenty one-row array operations
-        cost a fifth of it; a test holds the two equal)."""
+        :meth:`info_arrays` for that row as Python scalars, made as one dict from one
+        ``tolist()`` per array (a single environment's step is short enough that one-row
+        array operations, numpy scalars and a dict grown piece by piece cost a tenth of it);
+        the arithmetic is info_arrays' IEEE operations, and a test holds the two equal."""
         r = self.rows
-        info: dict[str, Any] = {}
-        if stepped:
-            info.update(zip(_REWARD_KEYS, self.terms[i].tolist(), strict=True))
+        done = bool(r.done[i])
         t0 = self.timing.t0
-        t = t0 + r.step[i] * self.dt
-        if r.done[i] and t >= r.t_end[i] - END_TOLERANCE:
-            t = r.t_end[i]
-        t = float(t - t0)
+        t = t0 + int(r.step[i]) * self.dt
+        t_end = float(r.t_end[i])
+        if done and t >= t_end - END_TOLERANCE:
+            t = t_end
+        t = t - t0
         impacted = bool(r.impacted[i])
-        d = r.diagnostics[i]
-        info.update({
-            "time": t,
-            "time_to_impact": float(self.time_to_impact[i] - t),
-            "impacted": impacted,
-            "pedal_force": float(d[D_BF]),
-            "heel_distance": float(d[D_HD]),
-            "hat_com_height": float(d[D_HAT_HEIGHT]),
-            "vehicle_acceleration": float(d[D_ACCEL]),
-            "target_pedal_force": float(r.target[i]),
-            "stimulation": r.stimulation[i].copy(),
-        })
-        peaks = r.peaks[i].tolist() if impacted else [0.0] * N_PEAKS
-        info.update(zip(_PEAK_KEYS, peaks, strict=True))
-        info["unstable"] = bool(r.status[i] != 0)
+        d = r.diagnostics[i].tolist()
+        values = [t, float(self.time_to_impact[i]) - t, impacted, d[D_BF], d[D_HD],
+                  d[D_HAT_HEIGHT], d[D_ACCEL], float(r.target[i]), r.stimulation[i].copy(),
+                  *(r.peaks[i].tolist() if impacted else _NO_PEAKS), int(r.status[i]) != 0]
+        if stepped:
+            info = dict(zip(_STEP_INFO_KEYS, self.terms[i].tolist() + values, strict=True))
+        else:
+            info = dict(zip(_INFO_KEYS, values, strict=True))
         pre = self.pre_impact[i]
         if pre is not None:
             for name, value in pre.items():
                 info[f"pre_impact_{name}"] = value
-        if stepped and self.rows.done[i]:
+        if stepped and done:
             info["summary"] = self.summary(i)
         return info
 
