@@ -48,6 +48,12 @@ SETTINGS: dict[str, dict[str, Any]] = {
                                   "max_step_crash": 1e-3},
     "ros34pw2, steps 5 / 1 ms, tolerances / 2": {"method": "ros34pw2", "max_step": 5e-3,
                                                  "max_step_crash": 1e-3, "scale": 0.5},
+    # Before impact the error control alone, with tolerances tight enough for the same
+    # accuracy: is a step limit the cheaper way to it?
+    "ros34pw2, steps 50 / 1 ms, tolerances / 3": {"method": "ros34pw2", "max_step": 5e-2,
+                                                  "max_step_crash": 1e-3, "scale": 1 / 3},
+    "ros34pw2, steps 50 / 1 ms, tolerances / 10": {"method": "ros34pw2", "max_step": 5e-2,
+                                                   "max_step_crash": 1e-3, "scale": 0.1},
 }
 
 

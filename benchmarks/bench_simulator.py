@@ -2,7 +2,8 @@
 
 Reports: one state-derivative evaluation (us), one full trial from the cached seated state
 (braking + crash, ms, median over repeats, one core), 1000 trials through ``simulate_trials`` on
-all cores (s), and the same trial integrated by scipy's Radau on the same derivative (ratio).
+all cores (s), and the same trial integrated by scipy's Radau on the same compiled derivative and
+tolerances, with its own step control and with our step limits (:data:`RADAU_MODES`; ratios).
 
 Run: ``python benchmarks/bench_simulator.py [--trials 1000] [--repeats 15] [--json OUT]``
 """
@@ -19,7 +20,6 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-import brake_env
 from brake_env.params import ModelParams
 from brake_env.simulator.derivative import (
     N_COORDS,
@@ -70,33 +70,61 @@ def bench_batch(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def bench_radau() -> float:
-    """Wall time (s) of the same braking + crash with scipy's Radau (rtol 1e-3, as ours)."""
+def _compiled_derivative(setup, stimulation, accel, belts):
+    """fun(t, y) for solve_ivp: the compiled state derivative called directly on preallocated
+    buffers (no wrapper, so that the time is scipy's and the derivative's, not ours), with the
+    stimulation ``stimulation(t)`` (6,) and vehicle acceleration ``accel(t)`` (m/s^2)."""
+    model = setup.model
+    ws = make_workspace()
+    ydot = np.zeros(N_STATE)
+    diag = np.zeros(N_DIAG)
+    mass = np.empty((N_COORDS, N_COORDS))
+    damping = np.empty((N_COORDS, N_COORDS))
+    jac = np.empty(N_JAC)
+
+    def fun(t, y):
+        state_derivative(y, stimulation(t), accel(t), belts, model, ws, ydot, diag, False, mass,
+                         damping, jac)
+        return ydot.copy()
+
+    return fun
+
+
+RADAU_MODES = ("own steps", "our step limits")
+"""How scipy's Radau is run: ``"own steps"``, its error control alone (it needs no step limit
+for its accuracy); ``"our step limits"``, also at most ``integrator.max_step`` before impact and
+``max_step_crash`` in the crash, the settings of our integrator one for one."""
+
+
+def bench_radau(mode: str) -> float:
+    """Wall time (s) of the same braking + crash with scipy's Radau, same derivative and
+    tolerances (rtol, atol) as ours, step limits by ``mode`` (:data:`RADAU_MODES`).  Its
+    Jacobian is its own finite differences; the belts' hysteresis history is held at its
+    impact value (a solver without a per-step hook cannot advance it), which changes no
+    timing that matters here."""
     params = ModelParams()
     setup = trial_setup(params, None)
     pr = setup.protocol
-    model = setup.model
+    it = params.integrator
+    limits = mode == "our step limits"
     u_min = params.muscles.min_stimulation
+    target = np.maximum(STIMULATION, u_min)
 
-    def braking(t, y):
+    def ramp(t):
         w = min(max((t - pr.t_seated) / (pr.t_ramp_end - pr.t_seated), 0.0), 1.0)
-        return brake_env.simulator.derivative.evaluate(
-            y, u_min + w * (STIMULATION - u_min), params, model=model)[0]
+        return u_min + w * (target - u_min)
 
     t0 = time.perf_counter()
-    sol = solve_ivp(braking, (pr.t_seated, pr.t_impact), setup.seated.copy(),
-                    method="Radau", rtol=params.integrator.rtol, atol=pr.braking.atol)
+    braking = _compiled_derivative(setup, ramp, lambda t: 0.0, np.zeros(4))
+    sol = solve_ivp(braking, (pr.t_seated, pr.t_impact), setup.seated.copy(), method="Radau",
+                    rtol=it.rtol, atol=pr.braking.atol,
+                    max_step=it.max_step if limits else np.inf)
     y = sol.y[:, -1]
-    belts = belt_rest_lengths(y, model, 0.0)
-
-    def crash(t, y):
-        return brake_env.simulator.derivative.evaluate(
-            y, STIMULATION, params, setup.pulse.acceleration_at(t - pr.t_impact),
-            belts, model=model)[0]
-
-    solve_ivp(crash, (pr.t_impact, setup.t_end), y, method="Radau",
-              rtol=params.integrator.rtol, atol=pr.braking.atol,
-              max_step=params.integrator.max_step_crash)
+    crash = _compiled_derivative(setup, lambda t: target,
+                                 lambda t: setup.pulse.acceleration_at(t - pr.t_impact),
+                                 belt_rest_lengths(y, setup.model, 0.0))
+    solve_ivp(crash, (pr.t_impact, setup.t_end), y, method="Radau", rtol=it.rtol,
+              atol=pr.crash.atol, max_step=it.max_step_crash if limits else np.inf)
     return time.perf_counter() - t0
 
 
@@ -118,10 +146,13 @@ def main() -> None:
     out["batch_trials"] = args.trials
     print(f"{args.trials} trials via simulate_trials on {os.cpu_count()} cores: "
           f"{out['batch_s']:.2f} s ({args.trials / out['batch_s']:.0f} trials/s)")
-    out["radau_s"] = bench_radau()
-    out["radau_ratio"] = out["radau_s"] * 1e3 / out["trial_ms_median"]
-    print(f"scipy Radau, same derivative and tolerance: {out['radau_s']:.2f} s per trial "
-          f"({out['radau_ratio']:.0f}x slower)")
+    for mode in RADAU_MODES:
+        key = mode.replace(" ", "_")
+        bench_radau(mode)  # compiles the derivative for the arrays scipy passes
+        out[f"radau_{key}_s"] = statistics.median(bench_radau(mode) for _ in range(3))
+        out[f"radau_{key}_ratio"] = out[f"radau_{key}_s"] * 1e3 / out["trial_ms_median"]
+        print(f"scipy Radau ({mode}), same derivative and tolerances: median "
+              f"{out[f'radau_{key}_s']:.3f} s per trial ({out[f'radau_{key}_ratio']:.0f}x slower)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=2)

@@ -487,7 +487,7 @@ class IntegratorParams:
     """``"ros34pw2"`` (order 3, four evaluations a step) or ``"ros2"`` (order 2, two: brake-env
     0.1's integrator, which took max_step 2 ms and max_step_crash 0.2 ms); see
     :mod:`brake_env.simulator.integrator`.  Chosen by ``benchmarks/bench_accuracy.py``: over
-    300 random trials, ROS34PW2 with the steps below is within 0.8 % of a tight reference on
+    300 random trials, ROS34PW2 with the steps below is within 0.9 % of a tight reference on
     every pre-impact variable and crash peak at the 99th percentile, ROS2 with its steps
     within 2 %, at half the evaluations."""
     rtol: float = 1e-3
