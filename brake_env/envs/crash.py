@@ -263,8 +263,9 @@ class CrashCore:
             "target_pedal_force": r.target[select],
             "stimulation": r.stimulation[select],
         }
+        peaks = np.where(impacted[:, None], r.peaks[select], 0.0).T.copy()
         for k, name in enumerate(PEAK_NAMES):
-            info[f"peak_{name}"] = np.where(impacted, r.peaks[select, k], 0.0)
+            info[f"peak_{name}"] = peaks[k]
         info["unstable"] = r.status[select] != 0
         return info
 

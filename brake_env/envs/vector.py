@@ -225,9 +225,13 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
         n = self.num_envs
         mask = np.zeros(n, dtype=np.bool_)
         mask[rows] = True
+        every = len(rows) == n
         for k, name in enumerate(CRASH_TERMS):
-            values = np.zeros(n)
-            values[rows] = core.terms[rows, k]
+            if every:
+                values = core.terms[:, k].copy()
+            else:
+                values = np.zeros(n)
+                values[rows] = core.terms[rows, k]
             _masked(info, f"reward_{name}", values, mask)
         self._common_info(info, rows)
         for i in rows[core.rows.done[rows]]:
@@ -244,9 +248,14 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
         def put(key: str, values: np.ndarray, m: np.ndarray = mask,
                 where: np.ndarray = rows) -> None:
             arr = info.get(key)
-            if arr is None:
-                arr = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
-            arr[where] = values
+            if arr is None and len(where) == n:
+                # Every row, in order (rows are sorted): the values are the array (they are
+                # fresh, never views of the rows' state), no scatter into zeros needed.
+                arr = values
+            else:
+                if arr is None:
+                    arr = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
+                arr[where] = values
             info[key] = arr
             info[f"_{key}"] = m.copy()
 
