@@ -188,6 +188,19 @@ class _NativeVectorEnv(VectorEnv):
         return f"{name}({spec_id}, num_envs={self.num_envs})"
 
 
+def _over_rows(arr: np.ndarray | None, values: np.ndarray, rows: np.ndarray, n: int
+               ) -> np.ndarray:
+    """An info array over all n sub-envs holding ``values`` at the sorted ``rows``: ``arr``
+    (or zeros) with the values scattered in, or, for every row and no ``arr``, the values
+    themselves (callers pass fresh arrays, never views of the rows' state)."""
+    if arr is None and len(rows) == n:
+        return values
+    if arr is None:
+        arr = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
+    arr[rows] = values
+    return arr
+
+
 def _masked(info: dict[str, Any], key: str, values: np.ndarray, mask: np.ndarray) -> None:
     info[key] = values
     info[f"_{key}"] = mask.copy()
@@ -225,14 +238,8 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
         n = self.num_envs
         mask = np.zeros(n, dtype=np.bool_)
         mask[rows] = True
-        every = len(rows) == n
         for k, name in enumerate(CRASH_TERMS):
-            if every:
-                values = core.terms[:, k].copy()
-            else:
-                values = np.zeros(n)
-                values[rows] = core.terms[rows, k]
-            _masked(info, f"reward_{name}", values, mask)
+            _masked(info, f"reward_{name}", _over_rows(None, core.terms[rows, k], rows, n), mask)
         self._common_info(info, rows)
         for i in rows[core.rows.done[rows]]:
             self._add_info(info, {"summary": core.summary(int(i))}, int(i))
@@ -247,16 +254,7 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
 
         def put(key: str, values: np.ndarray, m: np.ndarray = mask,
                 where: np.ndarray = rows) -> None:
-            arr = info.get(key)
-            if arr is None and len(where) == n:
-                # Every row, in order (rows are sorted): the values are the array (they are
-                # fresh, never views of the rows' state), no scatter into zeros needed.
-                arr = values
-            else:
-                if arr is None:
-                    arr = np.zeros((n, *values.shape[1:]), dtype=values.dtype)
-                arr[where] = values
-            info[key] = arr
+            info[key] = _over_rows(info.get(key), values, where, n)
             info[f"_{key}"] = m.copy()
 
         for key, values in core.info_arrays(rows).items():
