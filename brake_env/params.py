@@ -11,6 +11,7 @@ stamp output files with the parameters that produced them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -551,9 +552,12 @@ class ModelParams:
     def from_json(cls, text: str) -> ModelParams:
         return cls.from_dict(json.loads(text))
 
-    @property
+    @functools.cached_property
     def hash(self) -> str:
-        """Stable 16-hex-digit digest of the canonical JSON (independent of dict order)."""
+        """Stable 16-hex-digit digest of the canonical JSON (independent of dict order).
+
+        Computed once per record (the tree is frozen): every trial keys its cache on it, and
+        the canonical JSON takes about 0.8 ms."""
         canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 

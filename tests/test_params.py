@@ -6,9 +6,11 @@ Independent references: the SPEC tables (sections 1-5) written here as literal n
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import pickle
 import subprocess
 import sys
 
@@ -102,6 +104,20 @@ def test_hash_format_and_key_order_independence():
         return obj
 
     assert ModelParams.from_dict(reverse(data)).hash == h
+
+
+def test_hash_is_kept_per_record_and_survives_pickling():
+    """The digest is computed once per record (it keys every trial's cache): a copy with a
+    change gets its own, the original keeps its own, and a pickled record carries the same."""
+    p = ModelParams()
+    h = p.hash
+    canonical = json.dumps(json.loads(p.to_json()), sort_keys=True, separators=(",", ":"))
+    assert h == hashlib.sha256(canonical.encode()).hexdigest()[:16]
+    q = p.replace(contacts={"friction": 0.8})
+    assert q.hash != h and p.hash == h
+    back = pickle.loads(pickle.dumps(q))
+    assert back == q and back.hash == q.hash
+    assert ModelParams.from_json(q.to_json()).hash == q.hash
 
 
 def _hashes_in_subprocess(json_text: str, seed: str) -> list[str]:

@@ -11,6 +11,7 @@ from scipy.integrate import Radau, solve_ivp
 import brake_env
 from brake_env.model.body import mechanical_energy
 from brake_env.model.cabin import SURF_AX, SURF_AY
+from brake_env.model.pulse import half_sine_pulse
 from brake_env.params import ModelParams
 from brake_env.simulator.derivative import D_EXT_X, D_EXT_Y, N_STATE, compile_model, evaluate
 from brake_env.simulator.protocol import belt_rest_lengths
@@ -206,6 +207,15 @@ def test_failed_integration_is_flagged_not_raised_and_not_numbers(monkeypatch):
     assert frame[list(PEAKS)].isna().all().all()
     assert frame["status"].str.contains("too many steps").all()
     assert not frame["accepted"].any()
+
+
+def test_default_setup_is_the_setup_of_the_defaults():
+    """simulate_trial(u) with no parameters or pulse runs SPEC.md's model on the default pulse:
+    the cached setup of the defaults, not one built from a stale or shared record."""
+    setup = trial_setup()
+    assert setup is trial_setup(ModelParams(), half_sine_pulse())
+    assert setup.params == ModelParams() and setup.params.hash == ModelParams().hash
+    assert setup.pulse.to_dict() == half_sine_pulse().to_dict()
 
 
 def test_state_vector_size():

@@ -11,6 +11,7 @@ time.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import threading
@@ -152,12 +153,21 @@ _SETUPS_LOCK = threading.Lock()
 _MAX_SETUPS = 16
 
 
+@functools.cache
+def _defaults() -> tuple[ModelParams, CrashPulse]:
+    """SPEC.md's parameters and the default pulse, made once: both are immutable, and building
+    them (with the parameters' validation) would cost a trial about 0.6 ms each time."""
+    return ModelParams(), half_sine_pulse()
+
+
 def trial_setup(params: ModelParams | None = None, pulse: CrashPulse | None = None
                 ) -> TrialSetup:
     """The (cached) :class:`TrialSetup` of a parameter set (default: SPEC.md) and crash pulse
     (default: the 61.5 km/h, 100 ms half-sine)."""
-    params = params if params is not None else ModelParams()
-    pulse = pulse if pulse is not None else half_sine_pulse()
+    if params is None or pulse is None:
+        default_params, default_pulse = _defaults()
+        params = params if params is not None else default_params
+        pulse = pulse if pulse is not None else default_pulse
     if not isinstance(params, ModelParams):
         raise TypeError(f"params must be a ModelParams, got {type(params).__name__}")
     if not isinstance(pulse, CrashPulse):
