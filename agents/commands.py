@@ -333,9 +333,10 @@ def _run_demo(args: argparse.Namespace) -> int:
     print(f"1/5  one braking trial and crash, stimulation {stimulation}")
     result = simulate_trial(stimulation, record=True)
     pre, peaks = result.pre_impact, result.peaks
-    print(f"     BF {pre['pedal_force']:.0f} N, HD {pre['heel_distance']:.3f} m, "
-          f"KA {pre['knee_angle']:.1f} deg -> F_CF {peaks['F_CF']:.0f} N, "
-          f"F_AJ {peaks['F_AJ']:.0f} N")
+    print(f"     pedal force BF {pre['pedal_force']:.0f} N, heel distance HD "
+          f"{pre['heel_distance']:.3f} m, knee angle KA {pre['knee_angle']:.1f} deg -> "
+          f"calcaneal force F_CF {peaks['F_CF']:.0f} N, ankle joint force F_AJ "
+          f"{peaks['F_AJ']:.0f} N")
     trial_figure(result).savefig(out / "trial.png", dpi=120)
     print(f"     figure: {out / 'trial.png'}")
     print(f"2/5  baseline study of {args.n} random stimulation sets, then its report")
@@ -367,6 +368,7 @@ def _demo_agents(out: Path, study_dir: Path, ppo_steps: int, cmaes_evaluations: 
     held-out episodes, read against the demo's study."""
     from agents.evaluate import evaluate
     from agents.train import TrainError, train
+    from brake_env.envs.config import DEFAULT_TARGET_PEDAL_FORCE
 
     env_id = "BrakePosture-v0"
     print(f"4/5  PPO on {env_id}, {ppo_steps} env steps (hyperparameters: "
@@ -381,6 +383,9 @@ def _demo_agents(out: Path, study_dir: Path, ppo_steps: int, cmaes_evaluations: 
           f"; model: {run.model_path}; record: {run.out_dir / 'run.json'}")
     print(f"5/5  evaluation on {DEMO_EPISODES} held-out episodes: PPO (its best model), "
           f"random, CMA-ES ({cmaes_evaluations} candidates)")
+    # The default context is fixed, so the held-out seeds only vary the random baseline.
+    print(f"     {env_id}'s default context is fixed ({DEFAULT_TARGET_PEDAL_FORCE:.0f} N target, "
+          "the default pulse): a deterministic policy scores the same in every episode")
     rows = []
     # PPO's best model on its held-out evaluations, as CMA-ES reports its best candidate.
     for name, kwargs in (("ppo", {"model_dir": run.out_dir, "which": "best"}),

@@ -344,8 +344,10 @@ def format_result(result: Any, params: Any, pulse: Any = None) -> str:
     if peaks:
         for name, label in PEAK_ROWS:
             t = peaks.get(f"t_{name}", math.nan)
-            lines.append(row(label, peaks.get(name, math.nan), ".1f", "N",
-                             f"at {t * 1e3:6.1f} ms"))
+            value = peaks.get(name, math.nan)
+            # A force that stays zero has no peak, so no time (the report's rule too).
+            when = "never loaded" if value == 0.0 else f"at {t * 1e3:6.1f} ms"
+            lines.append(row(label, value, ".1f", "N", when))
         t = peaks.get("t_peak_dorsiflexion", math.nan)
         lines.append(row("peak ankle dorsiflexion", peaks.get("peak_dorsiflexion", math.nan),
                          ".1f", "deg", f"at {t * 1e3:6.1f} ms"))

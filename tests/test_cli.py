@@ -20,6 +20,7 @@ import pytest
 from brake_env import ModelParams
 from brake_env.cli import COMMANDS, main
 from brake_env.params import MUSCLE_NAMES
+from brake_env.simulator.trial import simulate_trial
 
 U = ["0.2", "0.1", "0.1", "0.6", "0.3", "0.3"]
 PRE_KEYS = {"pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
@@ -90,6 +91,19 @@ def test_simulate_table_and_plot(tmp_path, capsys):
     assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 500
     assert float(np.ptp(image[..., :3])) > 0.5  # not a blank/uniform canvas
     assert np.unique(image[..., :3].reshape(-1, 3), axis=0).shape[0] > 20
+
+
+def test_simulate_table_gives_no_time_for_a_force_never_loaded(capsys):
+    """Full stimulation stands on the toes: the rearfoot never touches, so F_RF has no peak and
+    no peak time (its stored time is 0), while the loaded forces print theirs."""
+    result = simulate_trial([1.0] * 6)
+    assert result.peaks["F_RF"] == 0.0 and result.peaks["F_AJ"] > 0.0
+    assert main(["simulate", "--stimulation", *["1"] * 6]) == 0
+    crash = capsys.readouterr().out.split("Crash peaks")[1].splitlines()
+    f_rf = next(line for line in crash if "F_RF" in line)
+    f_aj = next(line for line in crash if "F_AJ" in line)
+    assert f_rf.endswith("never loaded") and " ms" not in f_rf
+    assert " ms" in f_aj and "never loaded" not in f_aj
 
 
 def test_simulate_json(capsys):
