@@ -662,15 +662,27 @@ _DATACLASS_FIELDS = {
 }
 
 
-def whole_number(name: str, value: Any, minimum: int) -> int:
-    """``value`` as an int >= ``minimum`` (a whole float is taken, True and "3" are not);
-    ValueError naming ``name``."""
+MAX_REGION_ELEMENTS = 200
+"""Most contact elements of one foot region or along one thigh (the defaults: 8 and 30): each
+costs every state-derivative evaluation, and a count of millions would exhaust the memory."""
+MAX_PHASE_DURATION = 10.0
+"""Longest seated, ramp, hold phase or crash margin (s; the defaults: 2, 0.5, 0.5, 0.05)."""
+PULSE_SAMPLE_DT_RANGE = (1e-6, 1e-3)
+"""Bounds (s) of the crash pulse's resampling grid: finer than 1 us only costs memory (1e-10 s
+made 16 GB of samples), coarser than 1 ms would cut a crash pulse's peaks."""
+
+
+def whole_number(name: str, value: Any, minimum: int, maximum: int | None = None) -> int:
+    """``value`` as an int >= ``minimum`` (and <= ``maximum`` if given; a whole float is taken,
+    True and "3" are not); ValueError naming ``name``."""
     if isinstance(value, numbers.Integral):
         whole = not isinstance(value, bool)
     else:
-        whole = isinstance(value, numbers.Real) and float(value).is_integer()
-    if not whole or value < minimum:
-        raise ValueError(f"{name} must be a whole number >= {minimum}, got {value!r}")
+        whole = (isinstance(value, numbers.Real) and math.isfinite(value)
+                 and float(value).is_integer())
+    if not whole or value < minimum or (maximum is not None and value > maximum):
+        bounds = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name} must be a whole number {bounds}, got {value!r}")
     return int(value)
 
 
@@ -719,11 +731,18 @@ def _conform(value: Any, hint: Any, path: str) -> Any:
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{path} must be a number, got {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:
+        raise ValueError(f"{path} must be a finite number, got an integer too large for a "
+                         "float") from None
+    if not finite:
         raise ValueError(f"{path} must be a finite number, got {value!r}")
     if hint is int:
         if isinstance(value, float) and not value.is_integer():
             raise ValueError(f"{path} must be a whole number, got {value!r}")
+        if not -2**63 <= value < 2**63:
+            raise ValueError(f"{path} must fit a 64-bit integer, got {value!r}")
         return int(value)
     return float(value)
 
@@ -782,7 +801,7 @@ def _validate(p: ModelParams) -> None:
         positive(f"contacts.{attr}", getattr(c, attr))
     for attr in ("friction", "thigh_damping", "back_damping", "thigh_offset"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
-    whole_number("contacts.thigh_count", c.thigh_count, 2)
+    whole_number("contacts.thigh_count", c.thigh_count, 2, MAX_REGION_ELEMENTS)
     for name, what in (("foot_regions", "the feet could not touch the floor and toepan (no "
                                         "pedal force)"),
                        ("back_points", "the back could not touch the seat back")):
@@ -790,7 +809,7 @@ def _validate(p: ModelParams) -> None:
             raise ValueError(f"contacts.{name} must not be empty: {what}")
     for k, region in enumerate(c.foot_regions):
         start, end, n_elements = region
-        whole_number(f"contacts.foot_regions[{k}] count", n_elements, 1)
+        whole_number(f"contacts.foot_regions[{k}] count", n_elements, 1, MAX_REGION_ELEMENTS)
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
@@ -831,6 +850,10 @@ def _validate(p: ModelParams) -> None:
     for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin",
                  "max_pedal_force", "max_heel_distance", "max_hat_com_height"):
         positive(f"protocol.{attr}", getattr(pr, attr))
+    for attr in ("seated_duration", "ramp_duration", "hold_duration", "crash_margin"):
+        if getattr(pr, attr) > MAX_PHASE_DURATION:
+            raise ValueError(f"protocol.{attr} must be at most {MAX_PHASE_DURATION:g} s (a "
+                             f"recorded trial keeps every 0.1 ms), got {getattr(pr, attr)!r}")
     if len(pr.initial_posture_deg) != 9:
         raise ValueError("protocol.initial_posture_deg must hold 9 numbers (q, angles in deg)")
     it = p.integrator
@@ -842,6 +865,10 @@ def _validate(p: ModelParams) -> None:
                  "pulse_sample_dt"):
         positive(f"integrator.{attr}", getattr(it, attr))
     whole_number("integrator.max_steps", it.max_steps, 1)
+    low, high = PULSE_SAMPLE_DT_RANGE
+    if not low <= it.pulse_sample_dt <= high:
+        raise ValueError(f"integrator.pulse_sample_dt must lie in [{low:g}, {high:g}] s (the "
+                         f"pulse's resampling grid), got {it.pulse_sample_dt!r}")
     for attr in ("max_step", "max_step_crash"):
         if not it.min_step < getattr(it, attr):
             raise ValueError(f"integrator.min_step ({it.min_step!r}) must be below "

@@ -244,7 +244,31 @@ def test_every_numeric_field_rejects_nan(group):
                                           f"naming the parameter: {unnamed}")
 
 
+@pytest.mark.parametrize("group", ["body", "muscles", "passive", "contacts", "belts", "cabin",
+                                   "protocol", "integrator"])
+def test_every_numeric_field_rejects_a_number_too_large_for_a_float(group):
+    """JSON allows integers of any length; Python's float() of one over 1.8e308 raises an
+    OverflowError, which must come out as the ValueError that names the parameter."""
+    huge = 10**400
+    unnamed = []
+    for path, _ in _leaves(_plain(ModelParams())[group], (group,)):
+        data = _plain(ModelParams())
+        _set(data, path, huge)
+        with pytest.raises(ValueError) as info:
+            ModelParams.from_dict(data)
+        if _dotted(path) not in str(info.value):
+            unnamed.append((path, str(info.value)))
+    assert not unnamed, unnamed
+
+
 @pytest.mark.parametrize("group, values, name", [
+    ("contacts", {"thigh_count": 100_000_000}, "contacts.thigh_count"),
+    ("contacts", {"foot_regions": ((0.0, 0.3, 10**6), (0.3, 0.6, 6), (0.6, 1.0, 8))},
+     "contacts.foot_regions[0]"),
+    ("integrator", {"pulse_sample_dt": 1e-10}, "integrator.pulse_sample_dt"),
+    ("integrator", {"pulse_sample_dt": 0.01}, "integrator.pulse_sample_dt"),
+    ("integrator", {"max_steps": 2**64}, "integrator.max_steps"),
+    ("protocol", {"hold_duration": 1e6}, "protocol.hold_duration"),
     ("contacts", {"thigh_count": 1}, "contacts.thigh_count"),
     ("contacts", {"thigh_damping": -57.92}, "contacts.thigh_damping"),
     ("passive", {"joint_damping": -0.5}, "passive.joint_damping"),
