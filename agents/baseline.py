@@ -127,12 +127,34 @@ def study_columns() -> list[str]:
 
 
 def read_trials(study_dir: str | os.PathLike[str]) -> pd.DataFrame:
-    """``DIR/trials.parquet`` as a DataFrame (index = trial id)."""
+    """``DIR/trials.parquet`` as a DataFrame (index = trial id).
+
+    When the directory holds the study's ``study.json``, the table must be the one it records
+    (its sha256): a table edited, damaged or copied in from another study is refused, not read
+    under this study's parameters and counts."""
     path = Path(study_dir) / TRIALS
+    rebuild = ("run the same 'brake-env study' command again to rebuild it from the study's "
+               "chunks")
     if not path.is_file():
         raise StudyError(f"{study_dir} has no {TRIALS}: run 'brake-env study' to make it (an "
                          "interrupted study is completed by running it again)")
-    return pd.read_parquet(path)
+    record_path = Path(study_dir) / STUDY
+    if record_path.is_file():
+        try:
+            expected = json.loads(record_path.read_text(encoding="utf-8"))["files"][
+                "trials_sha256"]
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise StudyError(f"{record_path} is not a readable study record ({exc}); "
+                             f"{rebuild}") from None
+        actual = _sha256(path)
+        if actual != expected:
+            raise StudyError(f"{path} is not the table that {record_path} records (sha256 "
+                             f"{actual[:12]}... instead of {str(expected)[:12]}...): it was "
+                             f"changed or copied from another study; {rebuild}")
+    try:
+        return pd.read_parquet(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise StudyError(f"{path} is not a readable Parquet table ({exc}); {rebuild}") from None
 
 
 @dataclass

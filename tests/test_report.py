@@ -8,6 +8,7 @@ and the "not recorded" path on a tiny study stripped of the kinematic columns.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -373,6 +374,9 @@ def test_fidelity_section_of_an_old_study(tmp_path):
     trials.drop(columns=gone, errors="ignore").to_parquet(old / "trials.parquet")
     record = json.loads((old / "study.json").read_text())
     del record["pulse"]
+    # An old study's record names its own table.
+    record["files"]["trials_sha256"] = hashlib.sha256(
+        (old / "trials.parquet").read_bytes()).hexdigest()
     (old / "study.json").write_text(json.dumps(record))
     text = write_report(old).read_text()
     section = text[text.index("## Fidelity"):text.index("## Figures")]

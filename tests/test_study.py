@@ -139,6 +139,33 @@ def test_reproducible_bytes(reference, tmp_path):
     assert _bytes(other.trials_path) != _bytes(out / "trials.parquet")
 
 
+def test_a_changed_or_foreign_table_is_refused_and_rebuilt(reference, tmp_path):
+    """read_trials (the report's and the evaluation's reader) refuses a trials.parquet that is
+    not the one study.json records: a flipped bit, another study's table, a truncated file.
+    Running the study again rebuilds the recorded bytes from its chunks."""
+    out, _ = reference
+    d = tmp_path / "copy"
+    shutil.copytree(out, d)
+    table = d / "trials.parquet"
+    original = _bytes(table)
+    flipped = bytearray(original)
+    flipped[len(flipped) // 2] ^= 1
+    other = run_study(tmp_path / "other", n=CHUNK, seed=SEED + 1, chunk_size=CHUNK,
+                      progress=False)
+    for damaged in (bytes(flipped), _bytes(other.trials_path), original[:5]):
+        table.write_bytes(damaged)
+        with pytest.raises(StudyError, match="is not the table that .*study.json records"):
+            baseline.read_trials(d)
+    rebuilt = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert rebuilt.chunks_computed == 0 and _bytes(table) == original
+    assert len(baseline.read_trials(d)) == N
+    # Without a study record a table is read as it is, and an unreadable one named.
+    (d / "study.json").unlink()
+    table.write_bytes(original[:5])
+    with pytest.raises(StudyError, match="is not a readable Parquet table"):
+        baseline.read_trials(d)
+
+
 def test_resume_after_max_chunks_and_damage(reference, tmp_path):
     out, _ = reference
     d = tmp_path / "resume"
