@@ -48,6 +48,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -420,11 +421,38 @@ def _assemble(out_dir: Path, n_chunks: int) -> Path:
 # ---------------------------------------------------------------------------------------------
 
 
-def _validate_int(name: str, value: Any, minimum: int) -> int:
+def _read_runs(path: Path) -> list[Any]:
+    """The run history of ``runs.json`` (empty if there is none).  A damaged history (timing
+    only: the results live in the chunks) is kept beside it as ``runs.json.damaged`` with a
+    warning, not overwritten, and a new history starts."""
+    if not path.exists():
+        return []
+    try:
+        runs = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(runs, list):
+            return runs
+        problem = f"not a list but {type(runs).__name__}"
+    except (OSError, ValueError) as exc:
+        problem = str(exc)
+    aside = path.with_name(path.name + ".damaged")
+    os.replace(path, aside)
+    warnings.warn(f"{path} was damaged ({problem}); kept as {aside.name}, and the run history "
+                  "starts again (the results are in the chunks and are unaffected)", stacklevel=3)
+    return []
+
+
+MAX_STUDY_SETS = 10_000_000
+"""Most stimulation sets of one study: they are drawn in one call (480 MB at this size), and at
+about 270 trials/s on two cores such a study already takes ten hours."""
+
+
+def _validate_int(name: str, value: Any, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer):
         raise StudyError(f"{name} must be an integer, got {value!r}")
     if value < minimum:
         raise StudyError(f"{name} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise StudyError(f"{name} must be at most {maximum:,}, got {value:,}")
     return int(value)
 
 
@@ -464,7 +492,9 @@ def run_study(out_dir: str | os.PathLike[str], n: int = 10_000, seed: int = 0,
         a damaged manifest, or another run using the directory.
     """
     t_start = time.perf_counter()
-    n = _validate_int("n", n, 1)
+    if not str(out_dir).strip():
+        raise StudyError("the study directory must be named, got an empty path")
+    n = _validate_int("n", n, 1, MAX_STUDY_SETS)
     seed = _validate_int("seed", seed, 0)
     chunk_size = _validate_int("chunk_size", chunk_size, 1)
     if workers is not None:
@@ -539,12 +569,7 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
         todo = todo[:max_chunks]
 
     runs_path = out / RUNS
-    try:
-        runs = json.loads(runs_path.read_text(encoding="utf-8")) if runs_path.exists() else []
-        if not isinstance(runs, list):
-            runs = []
-    except (OSError, ValueError):
-        runs = []
+    runs = _read_runs(runs_path)
     run_entry: dict[str, Any] = {
         "started_utc": _now(), "mode": mode, "workers": workers, "wall_time_s": 0.0,
         "simulation_time_s": 0.0, "chunks_computed": 0, "trials_simulated": 0,

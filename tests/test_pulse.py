@@ -357,6 +357,17 @@ def test_csv_column_selection_and_filter(tmp_path: Path) -> None:
     assert np.max(np.abs(pulse.acceleration - truth)) < 0.02 * np.max(np.abs(truth))
 
 
+def test_filter_on_a_time_column_in_ms_names_the_file_and_the_units(tmp_path: Path) -> None:
+    """Time written in ms reads as a 10 Hz record, too coarse for CFC 60: a PulseFileError
+    naming the file and asking about the time unit, not the filter's own ValueError."""
+    t_ms = np.arange(-100, 2001) * DT * 1e3
+    a = half_sine(t_ms * 1e-3, 15.0, 0.1)
+    path = tmp_path / "ms.csv"
+    path.write_text("\n".join(f"{ti:.17g},{ai:.17g}" for ti, ai in zip(t_ms, a, strict=True)))
+    with pytest.raises(PulseFileError, match=r"ms\.csv.*too low for CFC 60.*in seconds"):
+        load_csv_pulse(path, units="m/s^2", filter_cfc=60)
+
+
 @pytest.mark.parametrize(
     ("content", "message"),
     [

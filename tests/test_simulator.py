@@ -182,6 +182,10 @@ def test_batch_equals_single_and_is_deterministic():
     ([0.1] * 5 + [1.5], r"\[0, 1\]"),
     ([0.1] * 5 + [-0.1], r"\[0, 1\]"),
     ("abc", "6 numbers"),
+    (["0.1"] * 6, "6 numbers"),
+    ([True] * 6, "6 numbers"),
+    ([0.1] * 5 + [None], "6 numbers"),
+    ([[0.1, 0.2]] * 3, "6 numbers"),
 ])
 def test_bad_stimulation_is_rejected(bad, message):
     with pytest.raises(ValueError, match=message):
@@ -195,6 +199,8 @@ def test_bad_batch_names_the_row():
         simulate_trials(stim)
     with pytest.raises(ValueError, match="shape"):
         simulate_trials(np.zeros((3, 5)))
+    with pytest.raises(ValueError, match=r"\(N, 6\) array of numbers"):
+        simulate_trials(np.full((3, 6), "0.5"))
 
 
 def test_failed_integration_is_flagged_not_raised_and_not_numbers(monkeypatch):

@@ -166,6 +166,18 @@ def test_a_changed_or_foreign_table_is_refused_and_rebuilt(reference, tmp_path):
         baseline.read_trials(d)
 
 
+def test_a_damaged_run_history_is_kept_aside_with_a_warning(reference, tmp_path):
+    out, _ = reference
+    d = tmp_path / "copy"
+    shutil.copytree(out, d)
+    (d / "runs.json").write_text("{not json")
+    with pytest.warns(UserWarning, match=r"runs.json was damaged .*kept as runs.json.damaged"):
+        summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert (d / "runs.json.damaged").read_text() == "{not json"
+    assert len(json.loads((d / "runs.json").read_text())) == 1
+    assert summary.complete and _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+
+
 def test_resume_after_max_chunks_and_damage(reference, tmp_path):
     out, _ = reference
     d = tmp_path / "resume"
@@ -291,11 +303,13 @@ def test_a_study_that_produced_nothing_restarts_with_other_arguments(tmp_path):
 
 def test_bad_study_arguments(tmp_path, capsys):
     for argv in (["--n", "0"], ["--n", "x"], ["--seed", "-1"], ["--chunk-size", "0"],
-                 ["--workers", "0"]):
+                 ["--workers", "0"], ["--n", "99999999999999"]):
         assert main(["study", *argv, "--out", str(tmp_path / "bad")]) == 2
-        assert "brake-env: error:" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert "brake-env: error:" in err and "internal error" not in err, err
     assert main(["study", "--n", "10"]) == 2  # --out is required
-    capsys.readouterr()
+    assert main(["study", "--n", "10", "--out", ""]) == 2  # not the current directory
+    assert "empty path" in capsys.readouterr().err
     f = tmp_path / "file"
     f.write_text("x")
     with pytest.raises(StudyError, match="not a directory"):

@@ -138,7 +138,14 @@ def _condition(
                 f"mean {step:.3g} s); the CFC filter needs uniform sampling",
             )
         # Filtering the pre-impact samples too gives the recursive filter real history at impact.
-        acceleration = cfc_filter(acceleration, step, filter_cfc)
+        try:
+            acceleration = cfc_filter(acceleration, step, filter_cfc)
+        except ValueError as exc:
+            raise PulseFileError(
+                path,
+                f"{str(exc).removeprefix('cfc_filter: ')} (a sample every {step:.6g} s: is the "
+                "time column in seconds? Crash channels are sampled at 1-20 kHz)",
+            ) from None
     keep = ~pre_impact
     if np.count_nonzero(keep) < 2:
         raise PulseFileError(

@@ -109,13 +109,22 @@ class TrialResult:
                 "unstable": self.unstable, "status": self.status}
 
 
+def _numbers(values: Any, what: str) -> np.ndarray:
+    """``values`` as a float64 array if they are numbers (not strings, booleans or objects,
+    which the environments' actions refuse too); ValueError naming ``what``."""
+    try:
+        raw = np.asarray(values)
+        if raw.dtype.kind not in "fiu":
+            raise TypeError(f"{raw.dtype} values")
+        return raw.astype(np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}, got {values!r} ({exc})") from None
+
+
 def validate_stimulation(stimulation: Any) -> np.ndarray:
     """The stimulation as a float64 (6,) array; ValueError unless it is 6 finite numbers in
     [0, 1]."""
-    try:
-        u = np.asarray(stimulation, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"stimulation must be 6 numbers in [0, 1], got {stimulation!r}") from exc
+    u = _numbers(stimulation, "stimulation must be 6 numbers in [0, 1]")
     if u.shape != (N_MUSCLES,):
         raise ValueError(f"stimulation must be 6 numbers in [0, 1] ({', '.join(MUSCLE_NAMES)}), "
                          f"got shape {u.shape}")
@@ -276,10 +285,7 @@ def simulate_trials(stimulations: Any, params: ModelParams | None = None,
     to :func:`simulate_trial` on that stimulation, whatever the worker count.
     """
     _crash_mode(crash)
-    try:
-        u = np.asarray(stimulations, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError("stimulations must be an (N, 6) array of numbers in [0, 1]") from exc
+    u = _numbers(stimulations, "stimulations must be an (N, 6) array of numbers in [0, 1]")
     if u.ndim != 2 or u.shape[1] != N_MUSCLES:
         raise ValueError(f"stimulations must have shape (N, 6), got {u.shape}")
     for i, row in enumerate(u):
