@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from brake_env.model.pulse import DEFAULT_DELTA_V, STANDARD_GRAVITY, CrashPulse, half_sine_pulse
 from brake_env.pulse_files import (
+    CrushZoneChannelWarning,
     DeltaVWarning,
     PulseFileError,
     cfc_filter,
@@ -568,6 +569,21 @@ def test_ev5_location_preference(tmp_path: Path, locations: dict[int, str], expe
     header = write_ev5(tmp_path, instrumentation=records, config="VTV")
     # the choice of channel only: most of these synthetic channels are not plausible pulses
     assert load_ev5_pulse(header, check_plausible=False).source["curno"] == expected
+
+
+def test_ev5_crush_zone_channel_is_used_with_a_warning(tmp_path: Path) -> None:
+    """A sill record with its location fields lost leaves only the engine and bumper
+    accelerometers: the engine's is used, with a warning naming every channel, and an explicit
+    channel choice does not warn."""
+    records = {1: INSTRUMENTATION[1],
+               4: INSTRUMENTATION[4].replace("RIGHT REAR SILL", "LEFT FRONT BUMPER")}
+    header = write_ev5(tmp_path, instrumentation=records, config="VTV")
+    with pytest.warns(CrushZoneChannelWarning, match=r"crush zone.*CURNO 1.*channel=CURNO"):
+        pulse = load_ev5_pulse(header, check_plausible=False)
+    assert pulse.source["curno"] == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CrushZoneChannelWarning)
+        load_ev5_pulse(header, channel=1, check_plausible=False)
 
 
 def test_ev5_delta_v_mismatch_warns(tmp_path: Path) -> None:

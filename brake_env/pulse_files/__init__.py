@@ -22,6 +22,7 @@ from brake_env.pulse_files.ev5 import (
     INSTRUMENTATION_FIELDS,
     TEST_FIELDS,
     VEHICLE_FIELDS,
+    CrushZoneChannelWarning,
     DeltaVWarning,
     load_ev5_pulse,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "J211_DESIGN_FACTOR",
     "TEST_FIELDS",
     "VEHICLE_FIELDS",
+    "CrushZoneChannelWarning",
     "DeltaVWarning",
     "PathLike",
     "PulseFileError",

@@ -50,6 +50,7 @@ _REQUIRED_INSTRUMENTATION_FIELDS = INSTRUMENTATION_FIELDS.index("YUNITS") + 1
 # locations (engine, bumper, radiator ...) ring and decelerate earlier than the compartment.
 _COMPARTMENT_WORDS = ("SILL", "SEAT", "CROSSMEMBER", "CROSS MEMBER", "FLOOR", "TUNNEL")
 _CRUSH_ZONE_WORDS = ("ENGINE", "BUMPER", "RADIATOR", "FIREWALL", "HOOD", "FRONT END", "DOOR")
+_CRUSH_ZONE_RANK = 3
 _CG_PATTERN = re.compile(r"\bC\.?\s?G\b|CENTER OF GRAVITY")
 
 _BANNER_PATTERN = re.compile(r"^\s*-+\s*([A-Za-z][A-Za-z0-9 _/]*?)\s*-+\s*$")
@@ -60,6 +61,11 @@ _SI_ACCEL_PATTERN = re.compile(r"M/S(EC)?(\*\*2|\^2|2|/S(EC)?)")
 
 class DeltaVWarning(UserWarning):
     """The integrated delta-v of a loaded pulse disagrees with the expected value."""
+
+
+class CrushZoneChannelWarning(UserWarning):
+    """The channel chosen automatically sits in the crush zone (engine, bumper, ...): no
+    compartment, CG or other vehicle x accelerometer was found."""
 
 
 def load_ev5_pulse(
@@ -289,13 +295,22 @@ def _select_channel(
             f"no accelerometer channel with VEHNO {vehicle}, SENTYP AC and AXIS XG; "
             f"channels: {listing}",
         )
+    if _location_preference(candidates[0])[0] == _CRUSH_ZONE_RANK:
+        warnings.warn(
+            f"{path}: the only x accelerometers of VEHNO {vehicle} are in the crush zone; using "
+            f"{candidates[0].describe()}, which overstates the occupant compartment's pulse. "
+            f"Check the INSTRUMENTATION records (channels: {listing}), or choose one with "
+            "channel=CURNO.",
+            CrushZoneChannelWarning,
+            stacklevel=3,
+        )
     return candidates[0], candidates
 
 
 def _location_preference(channel: _Ev5Channel) -> tuple[int, bool, int]:
     text = f"{channel.record['SENLOC']} {channel.record['SENATT']}".upper()
     if any(word in text for word in _CRUSH_ZONE_WORDS):
-        rank = 3
+        rank = _CRUSH_ZONE_RANK
     elif any(word in text for word in _COMPARTMENT_WORDS):
         rank = 0
     elif _CG_PATTERN.search(text):
