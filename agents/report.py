@@ -179,6 +179,11 @@ KINEMATIC_VARIABLES = (
         "mm", 1e3, "the cushions bottom out beyond their 20 mm travel", None,
         (-math.inf, 25.0), "<= 25 mm"),
     KinematicVariable(
+        "seat_force", "peak seat force on the body (pan and back, normal and friction)", "kN",
+        1e-3, "seat pan and anti-submarining ramp together a few kN to about 15 kN in frontal "
+        "sled tests at 48-56 km/h (from memory; restraints.md gives none); shaded 2-15 kN",
+        (2.0, 15.0), None, "", log_scale=True),
+    KinematicVariable(
         "knee_panel_depth", "knee front beyond the instrument-panel line", "mm", 1e3,
         "drivers' knees sit about 200 mm from the knee bolster (Atkinson et al. 2009, "
         "restraints.md section 6); the publication has no panel (nor do the defaults: "

@@ -11,6 +11,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from independent_model import external_forces
 from spec_values import TABLE_4
 
 import brake_env
@@ -31,6 +32,8 @@ from brake_env.simulator.derivative import (
     D_REAR_X,
     D_REAR_Y,
     D_SEAT_PENETRATION,
+    D_SEAT_X,
+    D_SEAT_Y,
     D_SHANK_UX,
     D_SHANK_UY,
     D_SHOULDER,
@@ -648,11 +651,17 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
                                            simulated[exact[:, col], col], rtol=1e-9, atol=1e-6)
                 assert np.all(simulated[:, col] <= restraints[:, col] * (1 + 1e-9) + 1e-6)
             restraints[:, :2] = np.where(exact, restraints[:, :2], simulated[:, :2])
+            # the seat's resultant on the body, by the independent model's SPEC laws
+            seat = np.array([np.hypot(*(totals["seat_pan"] + totals["seat_back"]))
+                             for totals in (external_forces(y)[0] for y in state)])
+            np.testing.assert_allclose(seat, np.hypot(diag[:, D_SEAT_X], diag[:, D_SEAT_Y]),
+                                       rtol=1e-6, atol=1e-2)
             by_hand = np.column_stack([
                 forces, -np.degrees(state[:, 2]), state[:, 0] - impact[0, 0],
                 chest - chest_at_impact, restraints,
                 diag[:, D_PENETRATION],       # deepest elements, checked by test_seated/contacts
-                diag[:, D_SEAT_PENETRATION], knee_panel_depth_by_hand(state, params)])
+                diag[:, D_SEAT_PENETRATION], knee_panel_depth_by_hand(state, params),
+                np.hypot(diag[:, D_SEAT_X], diag[:, D_SEAT_Y])])
             assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))

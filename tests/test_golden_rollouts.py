@@ -37,7 +37,7 @@ def _first_difference(a, b, path="") -> str | None:
     return None if a == b else f"{path}: {a!r} != {b!r}"
 
 
-ADDED_OUTPUTS = ("knee_panel_depth", "hip_seat_height", "kinetic_energy")
+ADDED_OUTPUTS = ("knee_panel_depth", "hip_seat_height", "kinetic_energy", "seat_force")
 """Outputs added after a golden file was recorded (a crash peak, a pre-impact variable): new
 info and summary entries, which leave every recorded entry unchanged
 (:func:`_without_added_outputs`)."""
@@ -66,6 +66,7 @@ def test_added_outputs_are_in_the_rollouts():
     assert "peak_knee_panel_depth" not in _without_added_outputs(first)
     last = now["crash_single"][0][-1]["info"]
     stripped = _without_added_outputs(last)
+    assert "peak_seat_force" in first and "peak_seat_force" not in _without_added_outputs(first)
     for name in ("hip_seat_height", "kinetic_energy"):
         assert f"pre_impact_{name}" in last and name in last["summary"]
         assert f"pre_impact_{name}" not in stripped and name not in stripped["summary"]

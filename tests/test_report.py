@@ -230,6 +230,7 @@ def _synthetic_trials() -> pd.DataFrame:
         "max_penetration": [0.001] * 7 + [0.024],
         # <= 25 mm: 7 of 8 -> 87.5 %, fails
         "seat_penetration": [0.001] * 7 + [0.026],
+        "seat_force": [3000.0, 6000.0, 9000.0, 12000.0, 15000.0, 30000.0, 60000.0, 200000.0],
         # <= 0 (in front of the panel), the end included: 8 of 8, passes
         "knee_panel_depth": [-0.2] * 7 + [0.0],
     }
@@ -428,13 +429,17 @@ def test_a_force_that_is_never_loaded_has_no_peak_time():
 
 def test_kinematics_figure_draws_the_kinetic_energy_on_a_log_axis():
     """The kinetic energy at impact spans five decades (a settled driver's 1e-4 J to a trunk
-    falling back at 60 J): its panel has logarithmic bins, the other panels linear ones."""
+    falling back at 60 J), the seat force three (0.3 to 400 kN): their panels have logarithmic
+    bins, the other panels linear ones."""
     from agents.figures import kinematics_figure
 
     trials = _synthetic_trials()
     fig = kinematics_figure(trials, KINEMATIC_VARIABLES)
     axes = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
-    energy = next(v for v in KINEMATIC_VARIABLES if v.column == "kinetic_energy")
-    log = [ax.get_title().replace("\n", " ").startswith(energy.label) for ax in axes]
-    assert energy.log_scale and sum(log) == 1 and len(axes) == len(KINEMATIC_VARIABLES)
+    logs = [v.label for v in KINEMATIC_VARIABLES if v.log_scale]
+    assert sorted(v.column for v in KINEMATIC_VARIABLES if v.log_scale) == ["kinetic_energy",
+                                                                              "seat_force"]
+    log = [any(ax.get_title().replace("\n", " ").startswith(label) for label in logs)
+           for ax in axes]
+    assert sum(log) == 2 and len(axes) == len(KINEMATIC_VARIABLES)
     assert [ax.get_xscale() for ax in axes] == ["log" if x else "linear" for x in log]

@@ -63,6 +63,8 @@ from brake_env.simulator.derivative import (
     D_LAP_STRETCH,
     D_PENETRATION,
     D_SEAT_PENETRATION,
+    D_SEAT_X,
+    D_SEAT_Y,
     D_SHOULDER,
     D_TRUNK_THIGH,
     IACT,
@@ -142,18 +144,23 @@ PK_TRUNK_THIGH = 10
 PK_PENETRATION = 11
 PK_SEAT_PENETRATION = 12
 PK_KNEE_PANEL = 13
-N_PEAKS = 14
+PK_SEAT_FORCE = 14
+N_PEAKS = 15
 PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "torso_pitch",
               "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
-              "trunk_thigh_force", "max_penetration", "seat_penetration", "knee_panel_depth")
+              "trunk_thigh_force", "max_penetration", "seat_penetration", "knee_panel_depth",
+              "seat_force")
 """Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
 (deg), the kinematic checks (torso pitch forward of vertical, deg; forward excursion of the hip
 joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh forces, N;
 deepest penetration of any contact element into a cabin surface, and of a seat element, m;
-depth of the front of a knee beyond the instrument panel's line, m, negative: clearance)."""
+depth of the front of a knee beyond the instrument panel's line, m, negative: clearance;
+magnitude of the seat pan's and seat back's resultant force on the body, normal and friction,
+N)."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
-              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1)
-"""Diagnostic of each peak (-1: from the state, dorsiflexion, torso pitch and the knees)."""
+              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1, -1)
+"""Diagnostic of each peak (-1: computed in :func:`_observe`, from the state (dorsiflexion,
+torso pitch, the knees) or from two diagnostics (the seat force's components))."""
 
 CORNER_TOLERANCE = 1e-9
 """Relative overshoot of a step past a schedule corner that still lands on the corner (and
@@ -431,6 +438,8 @@ def _observe(t, y, diag, tracker, model):
             value = -y[2] * 180.0 / np.pi
         elif p == PK_KNEE_PANEL:
             value = knee_panel_depth(y, model.scalars, model.surfaces)
+        elif p == PK_SEAT_FORCE:
+            value = np.hypot(diag[D_SEAT_X], diag[D_SEAT_Y])
         else:
             value = diag[_PEAK_DIAG[p]] - tracker.offsets[p]
         if value > peaks[p]:
