@@ -561,6 +561,7 @@ class BrakeCrashEnv(gym.Env):
       (52 deg toepan, the seated fit) and the belt damping's onset (parameter hash
       `e4639343ee9465c2`); `tests/golden_rollouts.py`'s `ROS2_RECORD_PHYSICS` restores the
       physics before it.
+      The info gained `peak_seat_force` later, with no number changed.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}
