@@ -22,7 +22,7 @@ from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 
 from brake_env.injury import DORSIFLEXION_INJURY_DEG
-from brake_env.model.body import N_COORDS, segment_points
+from brake_env.model.body import N_COORDS, body_points, segment_points
 from brake_env.model.cabin import (
     KNEE_BOLSTER,
     SURF_AX,
@@ -35,6 +35,17 @@ from brake_env.model.cabin import (
     SURF_TY,
     surface_enabled,
     surface_table,
+)
+from brake_env.model.contacts import (
+    EL_GROUP,
+    EL_LX,
+    EL_LY,
+    EL_SEG,
+    GROUP_OTHER,
+    SEG_HAT,
+    SEG_THIGH_L,
+    SEG_THIGH_R,
+    element_table,
 )
 from brake_env.params import ModelParams
 
@@ -98,20 +109,38 @@ def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE
     return artists
 
 
+def _seat_contact_points(q: np.ndarray, params: ModelParams, segment: int) -> np.ndarray:
+    """World positions (k, 2) of ``segment``'s seat and back contact elements, from the hip
+    outward (the model's own element table)."""
+    table = element_table(params)
+    mine = table[(table[:, EL_SEG] == segment) & (table[:, EL_GROUP] == GROUP_OTHER)]
+    mine = mine[np.argsort(np.abs(mine[:, EL_LY]))]
+    return body_points(q, mine[:, [EL_SEG, EL_LX, EL_LY]], params)
+
+
 def draw_posture(ax: Axes, q: np.ndarray, params: ModelParams | None = None,
                  label: str | None = None, color: Any = PRE_IMPACT_COLOR, linestyle: str = "-",
                  lw: float = 2.5) -> list:
     """Draw the stick figure of the generalized coordinates ``q`` (first 9 entries used).
 
     HAT as a line hip -> shoulder, each leg hip - knee - ankle and the foot as the triangle
-    ankle - heel - toe; the passive left leg is drawn lighter and behind the right leg.
-    Returns the artists.
+    ankle - heel - toe; the passive left leg is drawn lighter and behind the right leg.  Thin
+    lines join each segment's seat contact elements (the posterior thigh, the back points):
+    the body's surface against the seat, which lies 7 cm below the thigh axis and 20 cm
+    behind the HAT line.  Returns the artists.
     """
     params = params or ModelParams()
     q = np.asarray(q, dtype=np.float64)[:N_COORDS]
     pts = segment_points(q, params)
     artists = []
     light = _lighter(color)
+    for seg, ends, col, z in ((SEG_THIGH_L, ("hip", "knee_l"), light, 2),
+                              (SEG_THIGH_R, ("hip", "knee_r"), color, 3),
+                              (SEG_HAT, ("hip", "shoulder"), color, 3)):
+        surface = np.array([pts[ends[0]], *_seat_contact_points(q, params, seg),
+                            pts[ends[1]]])
+        artists += ax.plot(surface[:, 0], surface[:, 1], color=col, lw=lw * 0.4,
+                           ls=linestyle, zorder=z)
     for side, col, z in (("l", light, 2), ("r", color, 3)):
         leg = np.array([pts["hip"], pts[f"knee_{side}"], pts[f"ankle_{side}"]])
         foot = np.array([pts[f"ankle_{side}"], pts[f"heel_{side}"], pts[f"toe_{side}"],

@@ -1,0 +1,36 @@
+"""The driver's drawing (brake_env.plotting): the seat contact surfaces it draws lie where the
+independent model puts the contact elements."""
+
+from __future__ import annotations
+
+import numpy as np
+from independent_model import contact_elements, world
+from matplotlib.figure import Figure
+
+from brake_env.plotting import draw_posture
+from brake_env.simulator.trial import trial_setup
+
+
+def test_posture_draws_the_seat_contact_surfaces_through_the_elements():
+    """Besides the stick figure (hip - shoulder, hip - knee - ankle), one thin line per thigh
+    and one behind the HAT pass through every seat and back element: the surface that touches
+    the seat is what a reader checks against it, not the bone axes 7-20 cm away."""
+    q = trial_setup().seated[:9]
+    ax = Figure().add_subplot()
+    lw = 2.5
+    draw_posture(ax, q, lw=lw)
+    thin = [line.get_xydata() for line in ax.get_lines() if line.get_linewidth() == lw * 0.4]
+    assert len(thin) == 3
+    expected = {0: [], 1: [], 4: []}
+    for seg, lx, ly, law, _ in contact_elements():
+        if law in ("thigh", "back"):
+            expected[seg].append(world(q, seg, lx, ly))
+    for seg, points in expected.items():
+        points = np.array(points)
+        matches = [line for line in thin
+                   if len(line) == len(points) + 2
+                   and np.allclose(np.sort(line[1:-1], axis=0), np.sort(points, axis=0),
+                                   atol=1e-9)]
+        assert len(matches) == 1, seg
+        line = matches[0]
+        assert np.allclose(line[0], world(q, 0, 0.0, 0.0), atol=1e-12)  # from the hip
