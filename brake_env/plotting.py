@@ -261,7 +261,11 @@ def trial_figure(result: Any, params: ModelParams | None = None,
             t_peak = 1e3 * (time[k_peak] - time[start])
             for ax in (ax_force, ax_angle):
                 ax.axvline(t_peak, color=PEAK_COLOR, ls="--", lw=0.8)
-        ax_force.legend(loc="upper right", fontsize=8)
+        # The legend gets a band of its own above the curves: in a fixed corner it hid peaks.
+        top = max(float(np.nanmax(np.asarray(record[name])[start:], initial=0.0))
+                  for name, _, _ in FORCE_SERIES)
+        ax_force.set_ylim(top=1.3 * top if top > 0 else 1.0)
+        ax_force.legend(loc="upper center", fontsize=8, ncol=3)
         ax_angle.legend(loc="best", fontsize=8)
     else:
         for ax in (ax_force, ax_angle):

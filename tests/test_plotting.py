@@ -34,3 +34,21 @@ def test_posture_draws_the_seat_contact_surfaces_through_the_elements():
         assert len(matches) == 1, seg
         line = matches[0]
         assert np.allclose(line[0], world(q, 0, 0.0, 0.0), atol=1e-12)  # from the hip
+
+
+def test_force_legend_sits_above_the_curves():
+    """The legend of the force panel gets its own band: every curve stays below the lowest
+    edge of the legend box, so no peak is hidden behind it (soleus alone peaks F_AJ at 113 ms,
+    where a legend in the upper right used to sit)."""
+    from brake_env.plotting import trial_figure
+    from brake_env.simulator.trial import simulate_trial
+
+    fig = trial_figure(simulate_trial([0, 0, 0, 0, 0, 1.0], record=True))
+    fig.canvas.draw()
+    ax = next(a for a in fig.axes if a.get_title().startswith("crash: forces"))
+    legend_bottom = ax.transData.inverted().transform(
+        ax.get_legend().get_window_extent())[0, 1]
+    highest = max(float(np.nanmax(line.get_ydata())) for line in ax.get_lines()
+                  if line.get_label().startswith(("rearfoot", "Achilles", "calcaneal", "ankle",
+                                                   "pedal")))
+    assert highest < legend_bottom
