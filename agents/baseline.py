@@ -134,8 +134,8 @@ def read_trials(study_dir: str | os.PathLike[str]) -> pd.DataFrame:
     (its sha256): a table edited, damaged or copied in from another study is refused, not read
     under this study's parameters and counts."""
     path = Path(study_dir) / TRIALS
-    rebuild = ("run the same 'brake-env study' command again to rebuild it from the study's "
-               "chunks")
+    rebuild = ("the command that made the study, run again with the same brake-env version, "
+               "rebuilds it from its chunks (or run the study afresh in a new directory)")
     if not path.is_file():
         raise StudyError(f"{study_dir} has no {TRIALS}: run 'brake-env study' to make it (an "
                          "interrupted study is completed by running it again)")

@@ -557,7 +557,7 @@ class ModelParams:
         """Stable 16-hex-digit digest of the canonical JSON (independent of dict order).
 
         Computed once per record (the tree is frozen): every trial keys its cache on it, and
-        the canonical JSON takes about 0.8 ms."""
+        the canonical JSON takes about 0.3 ms."""
         canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
@@ -663,8 +663,12 @@ _DATACLASS_FIELDS = {
 
 
 MAX_REGION_ELEMENTS = 200
-"""Most contact elements of one foot region or along one thigh (the defaults: 8 and 30): each
-costs every state-derivative evaluation, and a count of millions would exhaust the memory."""
+"""Most contact elements of one foot (the defaults: 22), along one thigh (30), and most back
+or trunk points (3): each costs every state-derivative evaluation, and a count of millions
+would exhaust the memory."""
+MAX_NUM_ENVS = 65_536
+"""Most sub-environments of one vector environment (each row holds its own state, schedule and
+recording buffers; RL setups use 8-1024)."""
 MAX_PHASE_DURATION = 10.0
 """Longest seated, ramp, hold phase or crash margin (s; the defaults: 2, 0.5, 0.5, 0.05)."""
 PULSE_SAMPLE_DT_RANGE = (1e-6, 1e-3)
@@ -802,6 +806,10 @@ def _validate(p: ModelParams) -> None:
     for attr in ("friction", "thigh_damping", "back_damping", "thigh_offset"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
     whole_number("contacts.thigh_count", c.thigh_count, 2, MAX_REGION_ELEMENTS)
+    for name in ("foot_regions", "back_points", "trunk_points"):
+        if len(getattr(c, name)) > MAX_REGION_ELEMENTS:
+            raise ValueError(f"contacts.{name} may hold at most {MAX_REGION_ELEMENTS} entries, "
+                             f"got {len(getattr(c, name))}")
     for name, what in (("foot_regions", "the feet could not touch the floor and toepan (no "
                                         "pedal force)"),
                        ("back_points", "the back could not touch the seat back")):
@@ -813,6 +821,10 @@ def _validate(p: ModelParams) -> None:
         if not 0.0 <= start < end <= 1.0:
             raise ValueError(f"contacts.foot_regions[{k}] = {region!r} must have "
                              "0 <= start < end <= 1")
+    per_foot = sum(int(region[2]) for region in c.foot_regions)
+    if per_foot > MAX_REGION_ELEMENTS:
+        raise ValueError(f"contacts.foot_regions hold {per_foot} elements per foot; at most "
+                         f"{MAX_REGION_ELEMENTS}")
     for attr in ("upper_back_height", "upper_back_clearance", "seat_cushion_travel",
                  "seat_bottoming_ratio", "seat_front_face_depth", "trunk_thigh_offset",
                  "trunk_thigh_stiffness", "trunk_thigh_damping",

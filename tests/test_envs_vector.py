@@ -161,11 +161,11 @@ def test_step_before_reset_is_refused_in_every_autoreset_mode(cls, mode):
     venv.step(np.zeros((2, 6), np.float32))
 
 
-@pytest.mark.parametrize("num_envs", [0, -2, 2.5, True, "4", None])
+@pytest.mark.parametrize("num_envs", [0, -2, 2.5, True, "4", None, 10**12, 1e300])
 @pytest.mark.parametrize("env_id", ["BrakeCrash-v0", "BrakePosture-v0"])
 def test_bad_num_envs_is_refused_by_name(env_id, num_envs):
     """True would be one sub-environment, "4" a TypeError deep inside: both are refused."""
-    with pytest.raises(ValueError, match="num_envs must be a whole number >= 1"):
+    with pytest.raises(ValueError, match=r"num_envs must be a whole number (>= 1|in \[1, )"):
         gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
 
 

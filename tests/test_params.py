@@ -111,6 +111,7 @@ def test_hash_is_kept_per_record_and_survives_pickling():
     change gets its own, the original keeps its own, and a pickled record carries the same."""
     p = ModelParams()
     h = p.hash
+    assert p.__dict__["hash"] == h  # kept on the record, not recomputed per access
     canonical = json.dumps(json.loads(p.to_json()), sort_keys=True, separators=(",", ":"))
     assert h == hashlib.sha256(canonical.encode()).hexdigest()[:16]
     q = p.replace(contacts={"friction": 0.8})
@@ -268,6 +269,8 @@ def test_every_numeric_field_rejects_a_number_too_large_for_a_float(group):
     ("integrator", {"pulse_sample_dt": 1e-10}, "integrator.pulse_sample_dt"),
     ("integrator", {"pulse_sample_dt": 0.01}, "integrator.pulse_sample_dt"),
     ("integrator", {"max_steps": 2**64}, "integrator.max_steps"),
+    ("contacts", {"foot_regions": ((0.0, 0.5, 150), (0.5, 1.0, 150))}, "contacts.foot_regions"),
+    ("contacts", {"back_points": ((-0.2, 0.1),) * 201}, "contacts.back_points"),
     ("protocol", {"hold_duration": 1e6}, "protocol.hold_duration"),
     ("contacts", {"thigh_count": 1}, "contacts.thigh_count"),
     ("contacts", {"thigh_damping": -57.92}, "contacts.thigh_damping"),

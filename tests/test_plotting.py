@@ -4,7 +4,7 @@ independent model puts the contact elements."""
 from __future__ import annotations
 
 import numpy as np
-from independent_model import contact_elements, world
+from independent_model import L_HAT, L_THIGH, contact_elements, world
 from matplotlib.figure import Figure
 
 from brake_env.plotting import draw_posture
@@ -21,19 +21,19 @@ def test_posture_draws_the_seat_contact_surfaces_through_the_elements():
     draw_posture(ax, q, lw=lw)
     thin = [line.get_xydata() for line in ax.get_lines() if line.get_linewidth() == lw * 0.4]
     assert len(thin) == 3
+    # The independent layout lists each segment's elements from the hip outward; each line
+    # runs hip -> those elements in that order -> knee (thighs) or shoulder (HAT).
     expected = {0: [], 1: [], 4: []}
     for seg, lx, ly, law, _ in contact_elements():
         if law in ("thigh", "back"):
             expected[seg].append(world(q, seg, lx, ly))
+    far_end = {0: world(q, 0, 0.0, L_HAT), 1: world(q, 1, 0.0, -L_THIGH),
+               4: world(q, 4, 0.0, -L_THIGH)}
     for seg, points in expected.items():
-        points = np.array(points)
+        route = np.array([world(q, 0, 0.0, 0.0), *points, far_end[seg]])
         matches = [line for line in thin
-                   if len(line) == len(points) + 2
-                   and np.allclose(np.sort(line[1:-1], axis=0), np.sort(points, axis=0),
-                                   atol=1e-9)]
+                   if line.shape == route.shape and np.allclose(line, route, atol=1e-9)]
         assert len(matches) == 1, seg
-        line = matches[0]
-        assert np.allclose(line[0], world(q, 0, 0.0, 0.0), atol=1e-12)  # from the hip
 
 
 def test_force_legend_sits_above_the_curves():

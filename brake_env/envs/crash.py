@@ -35,7 +35,7 @@ from brake_env.envs.scenario import (
 from brake_env.envs.summary import episode_summary
 from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import CrashPulse
-from brake_env.params import COORDINATE_NAMES, MUSCLE_NAMES, ModelParams, whole_number
+from brake_env.params import COORDINATE_NAMES, MAX_NUM_ENVS, MUSCLE_NAMES, ModelParams, whole_number
 from brake_env.simulator.derivative import D_ACCEL, D_BF, D_HAT_HEIGHT, D_HD, N_MUSCLES, evaluate
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES
 from brake_env.simulator.protocol import crash_end_time, pre_impact_variables
@@ -99,7 +99,7 @@ class CrashCore:
     def __init__(self, num_envs: int, params: ModelParams | None = None,
                  pulse: CrashPulse | None = None, config: CrashConfig | None = None,
                  num_threads: int | None = None, record: bool = False):
-        self.n = n = whole_number("num_envs", num_envs, 1)
+        self.n = n = whole_number("num_envs", num_envs, 1, MAX_NUM_ENVS)
         self.config = cfg = config if config is not None else CrashConfig()
         self.scenario = sc = Scenario(params, pulse, cfg)
         self.raw_stimulation = cfg.raw_stimulation

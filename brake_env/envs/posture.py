@@ -28,7 +28,7 @@ from brake_env.envs.scenario import (
 from brake_env.envs.summary import episode_summary
 from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import DEFAULT_DELTA_V, DEFAULT_PULSE_DURATION, CrashPulse
-from brake_env.params import ModelParams, whole_number
+from brake_env.params import MAX_NUM_ENVS, ModelParams, whole_number
 from brake_env.simulator.batch import CRASH_ALWAYS, allocate_trials, trial_rows
 from brake_env.simulator.derivative import N_MUSCLES, evaluate
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES, STATUS_OK
@@ -49,7 +49,7 @@ class PostureCore:
     def __init__(self, num_envs: int, params: ModelParams | None = None,
                  pulse: CrashPulse | None = None, config: PostureConfig | None = None,
                  num_threads: int | None = None):
-        self.n = n = whole_number("num_envs", num_envs, 1)
+        self.n = n = whole_number("num_envs", num_envs, 1, MAX_NUM_ENVS)
         self.config = cfg = config if config is not None else PostureConfig()
         self.scenario = sc = Scenario(params, pulse, cfg)
         self.raw_stimulation = cfg.raw_stimulation
