@@ -104,6 +104,11 @@ def test_simulate_table_gives_no_time_for_a_force_never_loaded(capsys):
     f_aj = next(line for line in crash if "F_AJ" in line)
     assert f_rf.endswith("never loaded") and " ms" not in f_rf
     assert " ms" in f_aj and "never loaded" not in f_aj
+    # ... and the JSON has no time for it either (null), but one for a loaded force.
+    assert main(["simulate", "--stimulation", *["1"] * 6, "--json"]) == 0
+    peaks = json.loads(capsys.readouterr().out)["peaks"]
+    assert peaks["F_RF"] == 0.0 and peaks["t_F_RF"] is None
+    assert peaks["F_AJ"] > 0.0 and peaks["t_F_AJ"] > 0.0
 
 
 def test_simulate_json(capsys):

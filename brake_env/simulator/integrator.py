@@ -157,6 +157,10 @@ deepest penetration of any contact element into a cabin surface, and of a seat e
 depth of the front of a knee beyond the instrument panel's line, m, negative: clearance;
 magnitude of the seat pan's and seat back's resultant force on the body, normal and friction,
 N)."""
+FORCE_PEAKS = ("F_RF", "F_AT", "F_CF", "F_AJ", "lap_belt_force", "shoulder_belt_force",
+               "trunk_thigh_force", "seat_force")
+"""The peaks of :data:`PEAK_NAMES` that are forces (N): one that stays 0 over the crash has no
+peak, and its recorded time (the start of the window) is no peak time."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
               D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1, -1)
 """Diagnostic of each peak (-1: computed in :func:`_observe`, from the state (dorsiflexion,
@@ -698,7 +702,7 @@ def integrate(y, t0, t_end, h0, model, schedule, control, tracker, recording, di
 
 
 __all__ = [
-    "METHOD_ROS2", "METHOD_ROS34PW2", "N_PEAKS", "PEAK_NAMES",
+    "FORCE_PEAKS", "METHOD_ROS2", "METHOD_ROS34PW2", "N_PEAKS", "PEAK_NAMES",
     "STATUS_MESSAGES", "STATUS_OK",
     "EndEvaluation", "IntegrationStats", "PeakTracker", "Recording", "Schedule", "StepControl",
     "allocate_end_evaluations", "end_evaluation_row", "integrate", "no_end_evaluation",

@@ -31,7 +31,7 @@ from brake_env.simulator.batch import (
     trial_rows,
 )
 from brake_env.simulator.derivative import DIAG_NAMES, N_MUSCLES, CompiledModel, compile_model
-from brake_env.simulator.integrator import STATUS_MESSAGES, STATUS_OK
+from brake_env.simulator.integrator import FORCE_PEAKS, STATUS_MESSAGES, STATUS_OK
 from brake_env.simulator.protocol import (
     UNSTABLE_PRE_IMPACT,
     Protocol,
@@ -97,6 +97,10 @@ class TrialResult:
                           self.status)
 
     def to_json_dict(self) -> dict[str, Any]:
+        """The result as strict JSON values: non-finite numbers become null, and so does the
+        peak time of a force that stayed 0
+        (:data:`~brake_env.simulator.integrator.FORCE_PEAKS`: no peak, so no time; the
+        table of ``brake-env simulate`` says "never loaded")."""
         def clean(v: Any) -> Any:
             if isinstance(v, float) and not math.isfinite(v):
                 return None
@@ -104,8 +108,11 @@ class TrialResult:
 
         pre = {k: (list(v) if isinstance(v, tuple) else clean(v)) for k, v in
                self.pre_impact.items()}
-        return {"stimulation": self.stimulation.tolist(), "pre_impact": pre,
-                "peaks": {k: clean(v) for k, v in self.peaks.items()},
+        peaks = {k: clean(v) for k, v in self.peaks.items()}
+        for name in FORCE_PEAKS:
+            if peaks.get(name) == 0.0:
+                peaks[f"t_{name}"] = None
+        return {"stimulation": self.stimulation.tolist(), "pre_impact": pre, "peaks": peaks,
                 "unstable": self.unstable, "status": self.status}
 
 
