@@ -36,10 +36,16 @@ VARIANTS: list[tuple[str, dict[str, dict[str, Any]]]] = [
     ("belt unloading ratio 6", {"belts": {"unloading_ratio": 6.0}}),
     ("belts return no energy (unloading 1000)", {"belts": {"unloading_ratio": 1000.0}}),
     ("realistic1992 belts", {"preset": "realistic1992"}),
+    ("seat bottoming ratio 100", {"contacts": {"seat_bottoming_ratio": 100.0}}),
+    ("seat bottoming ratio 25", {"contacts": {"seat_bottoming_ratio": 25.0}}),
+    ("seat bottoming ratio 25, front face 0.10 m", {"contacts": {
+        "seat_bottoming_ratio": 25.0, "seat_front_face_depth": 0.10}}),
 ]
 """(label, overrides) of each variant: ``ModelParams.replace`` groups, or ``{"preset": name}``
 for a restraint preset.  The ankle reference, friction v0 and the seat position are calibrated
-(braking only); the belt damping and unloading ratios are restraints.md's estimates."""
+(braking only); the belt damping and unloading ratios are restraints.md's estimates; the seat
+bottoming ratio (SPEC section 10's addition, 1000 by default) is the seat-force artefact's
+lever (README), with the front face moved beyond the deeper contacts it allows."""
 
 
 def variant_params(overrides: dict[str, Any]) -> ModelParams:
@@ -64,6 +70,11 @@ def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
     row["torso_pitch_median"] = float(a.torso_pitch.median())
     row["hip_excursion_median"] = float(a.hip_excursion.median())
     row["shoulder_belt_median"] = float(a.shoulder_belt_force.median())
+    row["seat_force_median"] = float(a.seat_force.median())
+    row["seat_force_p95"] = float(np.percentile(a.seat_force, 95))
+    row["seat_force_max"] = float(a.seat_force.max())
+    row["seat_penetration_median"] = float(a.seat_penetration.median())
+    row["seat_penetration_max"] = float(a.seat_penetration.max())
     return row
 
 

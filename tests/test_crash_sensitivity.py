@@ -19,7 +19,8 @@ def test_summarise_by_hand():
         "F_RF": [0.0, 100.0, 9e9, 9e9], "F_CF": [1000.0, 2000.0, 9e9, 9e9],
         "F_AJ": [3000.0, 5000.0, 9e9, 9e9], "t_F_CF": [0.05, 0.12, 0.0, 0.0],
         "t_F_AJ": [0.05, 0.06, 0.0, 0.0], "torso_pitch": [10.0, 30.0, 0.0, 0.0],
-        "hip_excursion": [0.08, 0.10, 0.0, 0.0], "shoulder_belt_force": [8e3, 1e4, 0.0, 0.0]})
+        "hip_excursion": [0.08, 0.10, 0.0, 0.0], "shoulder_belt_force": [8e3, 1e4, 0.0, 0.0],
+        "seat_force": [5e3, 25e3, 9e9, 9e9], "seat_penetration": [0.02, 0.03, 9.0, 9.0]})
     s = summarise(df, pulse_duration=0.1)
     assert s["accepted_fraction"] == 0.75                 # three of four, crashed or not
     assert (s["ankle_angle_mean"], s["knee_angle_mean"]) == (-20.0, -75.0)   # crashed only
@@ -27,6 +28,10 @@ def test_summarise_by_hand():
     assert s["F_CF_p95"] == pytest.approx(1950.0)          # linear interpolation of 1000, 2000
     assert (s["F_CF_in_pulse"], s["F_AJ_in_pulse"]) == (0.5, 1.0)
     assert (s["torso_pitch_median"], s["shoulder_belt_median"]) == (20.0, 9e3)
+    assert (s["seat_force_median"], s["seat_force_max"]) == (15e3, 25e3)
+    assert s["seat_force_p95"] == pytest.approx(24e3)      # 5 + 0.95 * (25 - 5) kN
+    assert s["seat_penetration_median"] == pytest.approx(0.025)
+    assert s["seat_penetration_max"] == 0.03
 
 
 def test_belts_change_the_crash_not_the_braking_and_the_ankle_reference_both():
