@@ -52,6 +52,7 @@ from brake_env.risk import (
     RiskMap,
     paper_risk_map,
 )
+from brake_env.simulator.integrator import FORCE_PEAKS
 
 __all__ = [
     "PEAK_VARIABLES",
@@ -365,14 +366,13 @@ def peak_time_table(trials: pd.DataFrame,
     would otherwise count them as peaks at impact, within 60 ms."""
     data = crashed_trials(trials)
     rows = []
-    names = [(name, label, unit in ("N", "kN")) for name, label, unit in PEAK_VARIABLES]
-    names += [(v.column, v.label, v.unit in ("N", "kN")) for v in KINEMATIC_VARIABLES
-              if f"t_{v.column}" in data]
-    for name, label, is_load in names:
+    names = [(name, label) for name, label, _ in PEAK_VARIABLES]
+    names += [(v.column, v.label) for v in KINEMATIC_VARIABLES if f"t_{v.column}" in data]
+    for name, label in names:
         t = data[f"t_{name}"].to_numpy(dtype=float)
         finite = np.isfinite(t)
         unloaded = np.zeros_like(finite)
-        if is_load and name in data:
+        if name in FORCE_PEAKS and name in data:
             unloaded = finite & ~(data[name].to_numpy(dtype=float) > 0.0)
         t = t[finite & ~unloaded]
         row: dict[str, Any] = {"variable": name, "description": label, "n": len(t),

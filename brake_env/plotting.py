@@ -109,10 +109,10 @@ def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE
     return artists
 
 
-def _seat_contact_points(q: np.ndarray, params: ModelParams, segment: int) -> np.ndarray:
+def _seat_contact_points(q: np.ndarray, params: ModelParams, table: np.ndarray,
+                         segment: int) -> np.ndarray:
     """World positions (k, 2) of ``segment``'s seat and back contact elements, from the hip
-    outward (the model's own element table)."""
-    table = element_table(params)
+    outward (``table``: the model's own :func:`element_table`)."""
     mine = table[(table[:, EL_SEG] == segment) & (table[:, EL_GROUP] == GROUP_OTHER)]
     mine = mine[np.argsort(np.abs(mine[:, EL_LY]))]
     return body_points(q, mine[:, [EL_SEG, EL_LX, EL_LY]], params)
@@ -134,10 +134,11 @@ def draw_posture(ax: Axes, q: np.ndarray, params: ModelParams | None = None,
     pts = segment_points(q, params)
     artists = []
     light = _lighter(color)
+    table = element_table(params)
     for seg, ends, col, z in ((SEG_THIGH_L, ("hip", "knee_l"), light, 2),
                               (SEG_THIGH_R, ("hip", "knee_r"), color, 3),
                               (SEG_HAT, ("hip", "shoulder"), color, 3)):
-        surface = np.array([pts[ends[0]], *_seat_contact_points(q, params, seg),
+        surface = np.array([pts[ends[0]], *_seat_contact_points(q, params, table, seg),
                             pts[ends[1]]])
         artists += ax.plot(surface[:, 0], surface[:, 1], color=col, lw=lw * 0.4,
                            ls=linestyle, zorder=z)
