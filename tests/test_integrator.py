@@ -111,6 +111,26 @@ def test_c_form_equals_the_textbook_form():
                            _rosenbrock_k_form(_brusselator, jac, y, 0.05), rtol=0, atol=1e-13)
 
 
+def test_c_form_is_the_exactly_rounded_inverse():
+    """The C-form coefficients are Gamma^-1 products rounded once from exact rationals (not a
+    LAPACK inverse, whose last bits depend on the CPU's kernels): exactly lower triangular,
+    A_21 = alpha_21 / gamma exactly, and within an ulp of a sympy evaluation."""
+    import sympy
+
+    a, d, m, e, c = c_form(ROS34PW2_ALPHA, ROS34PW2_GAMMA_MATRIX, ROS34PW2_B,
+                           ROS34PW2_B_EMBEDDED)
+    assert np.all(np.triu(a) == 0.0) and np.all(np.triu(d) == 0.0)
+    assert a[1, 0] == 2.0
+    exact = sympy.Matrix(4, 4, [sympy.Rational(float(v)) for v in ROS34PW2_GAMMA_MATRIX.ravel()])
+    inverse = exact.inv()
+    alpha = sympy.Matrix(4, 4, [sympy.Rational(float(v)) for v in ROS34PW2_ALPHA.ravel()])
+    b = sympy.Matrix(1, 4, [sympy.Rational(float(v)) for v in ROS34PW2_B])
+    expected_a = np.array((alpha * inverse).evalf(30).tolist(), dtype=float)
+    expected_m = np.array((b * inverse).evalf(30).tolist(), dtype=float)[0]
+    assert np.array_equal(a, expected_a)
+    assert np.array_equal(m, expected_m)
+
+
 @pytest.mark.parametrize("jacobian", ["exact", "zero", "frozen"])
 def test_ros34pw2_is_third_order_with_any_jacobian(jacobian):
     """A W-method: order 3 whether J is the Jacobian, zero or the one of the start state."""

@@ -241,6 +241,30 @@ def test_cfc_filter_zero_phase_on_symmetric_pulse() -> None:
     assert y.max() < x.max()  # it did filter
 
 
+@pytest.mark.parametrize(("n", "padlen"), [(1000, 50), (10, 9), (5, 0), (300, 299)])
+def test_forward_backward_filter_is_scipys_filtfilt(n: int, padlen: int) -> None:
+    """The CPU-independent forward-backward pass (closed-form steady state) against scipy's
+    ``filtfilt``, which solves for the steady state with LAPACK: the same filter to round-off."""
+    from scipy.signal import filtfilt
+
+    from brake_env.pulse_files.conditioning import forward_backward_filter
+
+    x = np.random.default_rng(n).normal(size=n).cumsum()
+    b, a = (0.01, 0.02, 0.01), (1.0, -1.7, 0.74)
+    reference = filtfilt(b, a, x, padtype="odd", padlen=padlen)
+    np.testing.assert_allclose(forward_backward_filter(b, a, x, padlen), reference,
+                               rtol=0, atol=1e-13 * np.max(np.abs(reference)))
+
+
+def test_half_sine_samples_are_the_c_librarys_sine() -> None:
+    """Each sample is math.sin of its phase times the amplitude, whatever numpy's SIMD sine
+    (AVX-512 builds round it differently) would give."""
+    pulse = half_sine_pulse()
+    amplitude = math.pi * DEFAULT_DELTA_V / (2.0 * pulse.duration)
+    expected = [-amplitude * math.sin(math.pi * t / pulse.duration) for t in pulse.time[:-1]]
+    assert pulse.acceleration[:-1].tolist() == expected
+
+
 @settings(max_examples=30, deadline=None)
 @given(duration=st.floats(0.03, 0.2), delta_v=st.floats(1.0, 30.0))
 def test_cfc_filter_preserves_delta_v(duration: float, delta_v: float) -> None:

@@ -364,3 +364,42 @@ def test_disk_cache_written_by_another_process_has_the_same_bits(seated, tmp_pat
                    capture_output=True)
     stored = np.load(tmp_path / f"seated-{params.hash}-{code_digest()}.npy")
     assert stored.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize("cabin", [{}, {"seat_bight": (-0.80, 0.27), "toepan_angle_deg": 45.0}])
+def test_posture_fit_agrees_with_scipy_least_squares(cabin):
+    """The fitted starting posture (Levenberg-Marquardt in plain float operations, so that its
+    bits do not depend on the CPU's LAPACK kernels) is scipy's least-squares solution of the same
+    landmark conditions, to round-off, and meets them to 1e-9 m."""
+    from scipy.optimize import least_squares
+
+    from brake_env.simulator import seated as seated_module
+
+    params = ModelParams().replace(cabin=cabin) if cabin else ModelParams()
+    captured = {}
+
+    def capture(residual, guess):
+        captured["residual"], captured["guess"] = residual, guess
+        return original(residual, guess)
+
+    original = seated_module.fit_least_squares
+    seated_module.fit_least_squares = capture
+    try:
+        q = seated_module.initial_posture(params)
+    finally:
+        seated_module.fit_least_squares = original
+    reference = least_squares(captured["residual"], captured["guess"], xtol=1e-15, ftol=1e-15,
+                              gtol=1e-15)
+    np.testing.assert_allclose(q, reference.x, rtol=0, atol=1e-11)
+    assert np.max(np.abs(captured["residual"](q))) < 1e-9
+
+
+def test_least_squares_fit_of_a_known_problem():
+    """fit_least_squares on a problem with a known answer: the Rosenbrock valley as residuals
+    (10 (x1 - x0^2), 1 - x0), minimum at (1, 1), from the classic start (-1.2, 1)."""
+    from brake_env.simulator.seated import fit_least_squares
+
+    x, worst = fit_least_squares(lambda x: np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0]]),
+                                 np.array([-1.2, 1.0]))
+    np.testing.assert_allclose(x, [1.0, 1.0], rtol=0, atol=1e-12)
+    assert worst < 1e-12

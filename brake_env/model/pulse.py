@@ -245,7 +245,10 @@ def half_sine_pulse(
     if n_samples < 3:
         raise ValueError(f"half_sine_pulse: n_samples must be at least 3, got {n_samples!r}")
     time = np.linspace(0.0, duration, n_samples)
-    acceleration = -(math.pi * delta_v / (2.0 * duration)) * np.sin(math.pi * time / duration)
+    # math.sin, not np.sin: numpy's SIMD sine (AVX-512 builds) rounds differently from the C
+    # library's, which would give the same pulse other last bits on another CPU.
+    phase = math.pi * time / duration
+    acceleration = -(math.pi * delta_v / (2.0 * duration)) * np.array([math.sin(v) for v in phase])
     # sin(pi) evaluates to 1.2e-16, not 0; the pulse must end at exactly zero acceleration.
     acceleration[-1] = 0.0
     return CrashPulse(

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import filtfilt
+from scipy.signal import lfilter
 
 from brake_env.pulse_files.errors import PulseFileError
 
@@ -59,7 +59,9 @@ def cfc_filter(signal: ArrayLike, dt: float, cfc: float = DEFAULT_CFC) -> NDArra
 
     End treatment: each end is extended by an odd (point-symmetric) reflection of
     ``FILTER_PAD_CFC_PERIODS / CFC`` seconds of data and each pass starts from the filter's steady
-    state for the first padded value (``scipy.signal.filtfilt`` with ``padtype="odd"``). Odd
+    state for the first padded value (what ``scipy.signal.filtfilt`` does with ``padtype="odd"``,
+    here with the steady state in closed form: filtfilt solves for it with LAPACK, whose kernels,
+    chosen for the CPU at run time, gave the filtered pulse other last bits on another CPU). Odd
     reflection continues both the value and the slope, so a constant passes unchanged and the ends
     carry no start-up transient; the padding is removed from the output. Records shorter than the
     padding use all their samples as padding.
@@ -112,7 +114,34 @@ def cfc_filter(signal: ArrayLike, dt: float, cfc: float = DEFAULT_CFC) -> NDArra
     b2 = (-1.0 + math.sqrt(2.0) * wa - wa * wa) / denominator
     padlen = min(x.size - 1, math.ceil(FILTER_PAD_CFC_PERIODS / (cfc * dt)))
     # J211 writes the feedback terms with a plus sign; lfilter's denominator carries them negated.
-    return filtfilt([a0, 2.0 * a0, a0], [1.0, -b1, -b2], x, padtype="odd", padlen=padlen)
+    return forward_backward_filter((a0, 2.0 * a0, a0), (1.0, -b1, -b2), x, padlen)
+
+
+def forward_backward_filter(b: tuple[float, float, float], a: tuple[float, float, float],
+                            x: NDArray[np.float64], padlen: int) -> NDArray[np.float64]:
+    """``scipy.signal.filtfilt(b, a, x, padtype="odd", padlen=padlen)`` of a 2-pole filter
+    (``a[0] == 1``), with the steady state of the filter's delay line in closed form.
+
+    For the transposed direct form of ``lfilter``, the state z of a constant input 1 solves
+    (I - C^T) z = b[1:] - a[1:] b[0], C the companion matrix of a: with 2 poles,
+    z0 = (B0 + B1) / (1 + a1 + a2) and z1 = B1 - a2 z0.
+    """
+    if a[0] != 1.0:
+        raise ValueError(f"forward_backward_filter: a[0] must be 1, got {a[0]!r}")
+    if not 0 <= padlen < x.size:
+        raise ValueError(f"forward_backward_filter: padlen must be in [0, {x.size}), "
+                         f"got {padlen}")
+    b_1 = b[1] - a[1] * b[0]
+    b_2 = b[2] - a[2] * b[0]
+    z_0 = (b_1 + b_2) / (1.0 + a[1] + a[2])
+    steady = np.array([z_0, b_2 - a[2] * z_0])
+    start, end = x[0], x[-1]
+    extended = np.concatenate((2.0 * start - x[padlen:0:-1], x,
+                               2.0 * end - x[-2:-(padlen + 2):-1]))
+    forward, _ = lfilter(b, a, extended, zi=steady * extended[0])
+    backward, _ = lfilter(b, a, forward[::-1], zi=steady * forward[-1])
+    filtered = backward[::-1]
+    return filtered[padlen:filtered.size - padlen]
 
 
 def _condition(

@@ -44,7 +44,8 @@ acceleration is a uniformly sampled pulse starting at ``pulse_start`` (zero outs
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from fractions import Fraction
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -111,12 +112,40 @@ the weights b_i of the order-3 solution and b^_i of the embedded order-2 one."""
 
 def c_form(alpha: np.ndarray, gamma: np.ndarray, b: np.ndarray, b_embedded: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(A, D, m, m - m^, c) of a Rosenbrock method in the C form (see the module docstring)."""
-    inverse = np.linalg.inv(gamma)
-    couple = -inverse
-    np.fill_diagonal(couple, 0.0)
-    m = b @ inverse
-    return alpha @ inverse, couple, m, m - b_embedded @ inverse, alpha.sum(axis=1)
+    """(A, D, m, m - m^, c) of a Rosenbrock method in the C form (see the module docstring).
+
+    Computed in exact rational arithmetic from the coefficients' binary values and rounded
+    once: a LAPACK inverse and BLAS products would take the last bits from whichever kernels
+    OpenBLAS picks for the CPU, and every trial's numbers with them (docs/reproducibility.md).
+    """
+    n = len(b)
+
+    def exact(matrix: Any) -> list[list[Fraction]]:
+        return [[Fraction(float(v)) for v in row] for row in np.atleast_2d(matrix)]
+
+    def product(x: list[list[Fraction]], y: list[list[Fraction]]) -> list[list[Fraction]]:
+        return [[sum((x[i][k] * y[k][j] for k in range(len(y))), Fraction(0))
+                 for j in range(len(y[0]))] for i in range(len(x))]
+
+    def rounded(x: list[list[Fraction]]) -> np.ndarray:
+        return np.array([[float(v) for v in row] for row in x])
+
+    g = exact(gamma)
+    if any(g[i][j] != 0 for i in range(n) for j in range(i + 1, n)):
+        raise ValueError("c_form: gamma must be lower triangular")
+    # Gamma^-1 by forward substitution, column by column (Gamma is lower triangular).
+    inverse = [[Fraction(0)] * n for _ in range(n)]
+    for j in range(n):
+        for i in range(j, n):
+            known = sum((g[i][k] * inverse[k][j] for k in range(j, i)), Fraction(0))
+            inverse[i][j] = ((1 if i == j else 0) - known) / g[i][i]
+    couple = [[-inverse[i][j] if i != j else Fraction(0) for j in range(n)] for i in range(n)]
+    m = product(exact(b), inverse)
+    m_embedded = product(exact(b_embedded), inverse)
+    c = [[sum(row, Fraction(0))] for row in exact(alpha)]
+    return (rounded(product(exact(alpha), inverse)), rounded(couple), rounded(m)[0],
+            rounded([[x - y for x, y in zip(m[0], m_embedded[0], strict=True)]])[0],
+            rounded(c)[:, 0])
 
 
 R34_A, R34_D, R34_M, R34_E, R34_C = c_form(ROS34PW2_ALPHA, ROS34PW2_GAMMA_MATRIX, ROS34PW2_B,

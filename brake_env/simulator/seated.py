@@ -11,12 +11,13 @@ from __future__ import annotations
 import ast
 import functools
 import hashlib
+import math
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from brake_env.model.body import N_COORDS, N_SEGMENTS, kinematics, point_world
 from brake_env.model.cabin import (
@@ -65,10 +66,11 @@ _lock = threading.Lock()
 def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> np.ndarray:
     """Generalized coordinates q (9,) of the fitted starting posture.
 
-    Nine landmark conditions fix the nine coordinates: L5 and T4 on the seat back, the hip-end
-    and knee-end thigh elements of both thighs on the seat pan, heel points on the floorpan and
-    toe points on the toepan, each penetrating by :data:`INITIAL_PENETRATION`.  Solved by least
-    squares from ``protocol.initial_posture_deg``/``initial_hip``.
+    Landmark conditions fix the nine coordinates in the least-squares sense: the back points
+    (``contacts.back_points``) on the seat back, the hip-end and knee-end thigh elements of both
+    thighs on the seat pan, heel points on the floorpan and toe points on the toepan, each
+    penetrating by :data:`INITIAL_PENETRATION`.  Solved by :func:`fit_least_squares` from
+    ``protocol.initial_posture_deg``/``initial_hip``.
     """
     model = model or compile_model(params)
     c, b = params.contacts, params.body
@@ -95,13 +97,89 @@ def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> 
 
     guess = np.deg2rad(np.asarray(params.protocol.initial_posture_deg, dtype=np.float64))
     guess[:2] = params.protocol.initial_hip
-    solution = least_squares(residual, guess, xtol=1e-14, ftol=1e-14, gtol=1e-14)
-    worst = float(np.max(np.abs(solution.fun)))
-    if not solution.success or worst > 1e-6:
+    q, worst = fit_least_squares(residual, guess)
+    if not worst <= 1e-6:
         raise ValueError("cannot fit the body into the cabin geometry: the seat, floorpan and "
                          f"toepan landmarks leave residuals up to {worst:.3g} m; check "
                          "params.cabin and params.protocol.initial_posture_deg")
-    return solution.x
+    return q
+
+
+FIT_MAX_ITERATIONS = 200
+"""Most iterations of :func:`fit_least_squares`."""
+
+
+def fit_least_squares(residual: Callable[[np.ndarray], np.ndarray], guess: np.ndarray
+                        ) -> tuple[np.ndarray, float]:
+    """x minimising the sum of squares of ``residual(x)`` (m >= n values of n unknowns), and
+    max |residual(x)|.
+
+    Levenberg-Marquardt with a forward-difference Jacobian and
+    linear algebra written out in a fixed order of plain float operations.  Not scipy's
+    ``least_squares``: its QR and SVD run in OpenBLAS/LAPACK kernels chosen for the CPU at run
+    time, which changed the fitted posture's last bits from one CPU model to the next, and so
+    every trial's (docs/reproducibility.md).  The damping is divided by 3 after a step that
+    lowers the sum of squares and multiplied by 4 after one that does not (then the step is
+    not taken); the iteration stops when no damping down to the round-off level of the normal
+    matrix lowers it any more, or after :data:`FIT_MAX_ITERATIONS`.
+    """
+    x = [float(v) for v in guess]
+    n = len(x)
+    r = [float(v) for v in residual(np.array(x))]
+    cost = math.fsum(v * v for v in r)
+    damping = 1e-3
+    for _ in range(FIT_MAX_ITERATIONS):
+        columns = []
+        for j in range(n):
+            step = 1.4901161193847656e-08 * max(1.0, abs(x[j]))
+            shifted = list(x)
+            shifted[j] += step
+            step = shifted[j] - x[j]
+            moved = residual(np.array(shifted))
+            columns.append([(float(moved[i]) - r[i]) / step for i in range(len(r))])
+        normal = [[math.fsum(a * b for a, b in zip(columns[i], columns[j], strict=True))
+                   for j in range(n)] for i in range(n)]
+        gradient = [math.fsum(a * b for a, b in zip(columns[i], r, strict=True))
+                    for i in range(n)]
+        scale = max(normal[i][i] for i in range(n))
+        while True:
+            damped = [[normal[i][j] + (damping * scale if i == j else 0.0) for j in range(n)]
+                      for i in range(n)]
+            delta = _gauss_solve(damped, [-g for g in gradient])
+            if delta is not None:
+                trial = [x[i] + delta[i] for i in range(n)]
+                trial_r = [float(v) for v in residual(np.array(trial))]
+                trial_cost = math.fsum(v * v for v in trial_r)
+                if trial_cost < cost:
+                    x, r, cost = trial, trial_r, trial_cost
+                    damping = max(damping / 3.0, 1e-15)
+                    break
+            if damping >= 1e10:
+                return np.array(x), max(abs(v) for v in r)
+            damping *= 4.0
+        if cost == 0.0:
+            break
+    return np.array(x), max(abs(v) for v in r)
+
+
+def _gauss_solve(a: list[list[float]], b: list[float]) -> list[float] | None:
+    """Solution of a x = b by Gaussian elimination with partial pivoting, in a fixed order of
+    float operations (None if a pivot vanishes)."""
+    n = len(b)
+    rows = [list(row) + [b[i]] for i, row in enumerate(a)]
+    for k in range(n):
+        pivot = max(range(k, n), key=lambda i: abs(rows[i][k]))
+        if rows[pivot][k] == 0.0:
+            return None
+        rows[k], rows[pivot] = rows[pivot], rows[k]
+        for i in range(k + 1, n):
+            factor = rows[i][k] / rows[k][k]
+            for j in range(k, n + 1):
+                rows[i][j] -= factor * rows[k][j]
+    x = [0.0] * n
+    for i in range(n - 1, -1, -1):
+        x[i] = (rows[i][n] - math.fsum(rows[i][j] * x[j] for j in range(i + 1, n))) / rows[i][i]
+    return x
 
 
 def initial_state(params: ModelParams, model: CompiledModel | None = None) -> np.ndarray:
