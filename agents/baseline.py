@@ -21,19 +21,29 @@ Layout of ``DIR``:
 ``chunks/chunk-NNNNN.parquet``
     One per finished chunk, stamped with the study fingerprint and chunk index; a chunk that is
     unreadable, truncated, fails its page checksums or does not match the study is recomputed.
+    Beside the stamp, the schema metadata holds the :func:`brake_env.machine.machine_record` of
+    the machine that computed the chunk (a Dask worker's own): a chunk computed elsewhere still
+    belongs to the study, but its rows agree with this machine's only within the cross-machine
+    tolerance.  A chunk written before this record existed counts as machine "unknown".
 ``runs.json``
     One entry per run (wall time up to its last finished chunk, chunks and trials simulated, time
-    inside :func:`brake_env.simulate_trials`), updated after every chunk.
+    inside :func:`brake_env.simulate_trials`, the client's platform key), updated after every
+    chunk.
 ``trials.parquet``
     The complete table, one row per set in order: index and ``trial`` column 0..N-1, then the
     columns of :func:`brake_env.simulator.protocol.result_columns`.  Written with fixed pyarrow
     settings and no timestamps: the same arguments give the same bytes.
 ``study.json``
-    Parameter record and hash, pulse, seed, counts, versions and timing (this run and in total).
+    Parameter record and hash, pulse, seed, counts, versions and timing (this run and in total),
+    and ``machines``: every distinct machine record (None for "unknown") with its platform key
+    and the chunks and trials computed there; ``mixed_machines`` is True unless every chunk is
+    known to come from one machine and software stack.  A mixed study warns
+    (:class:`MixedMachinesWarning`): its rows agree only within the cross-machine tolerance of
+    docs/reproducibility.md, not bitwise, with those of a study computed on one machine.
 
 With ``scheduler`` (a dask.distributed scheduler address or ``Client``) the same chunks are
 simulated as tasks on a Dask cluster; the client writes them as they complete.  The results are
-bitwise identical to a local run (SPEC section 9).
+bitwise identical to a local run on the workers' machine and software stack (SPEC section 9).
 """
 
 from __future__ import annotations
@@ -45,7 +55,6 @@ import io
 import json
 import math
 import os
-import platform
 import sys
 import time
 import warnings
@@ -61,6 +70,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from agents.run_dirs import exclusive_lock, stored_run
+from brake_env.machine import machine_record, platform_key
 from brake_env.model.pulse import CrashPulse, half_sine_pulse
 from brake_env.params import MUSCLE_NAMES, ModelParams
 from brake_env.simulator.protocol import REJECTION_REASONS, STIMULATION_COLUMNS, result_columns
@@ -69,9 +79,12 @@ from brake_env.simulator.trial import pulse_key, simulate_trials
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
     "STUDY_FORMAT",
+    "UNKNOWN_MACHINE",
+    "MixedMachinesWarning",
     "StudyError",
     "StudySummary",
     "draw_stimulations",
+    "machine_label",
     "read_trials",
     "run_study",
     "study_columns",
@@ -89,6 +102,12 @@ TRIALS = "trials.parquet"
 STUDY = "study.json"
 CHUNK_DIR = "chunks"
 _CHUNK_META_KEY = b"brake_env.study_chunk"
+# Not in the stamp: the stamp decides whether a chunk belongs to the study, and a chunk computed
+# on another machine does.
+_CHUNK_MACHINE_KEY = b"brake_env.study_chunk_machine"
+
+UNKNOWN_MACHINE = "unknown"
+"""Platform key of chunks without a machine record (written before chunks recorded one)."""
 
 # Fixed writer settings: together with a fixed library version they make the bytes of a table a
 # function of its contents alone (pyarrow writes no timestamp).
@@ -111,6 +130,11 @@ STIMULATION_GENERATOR = "numpy.random.default_rng(seed).uniform(0.0, 1.0, size=(
 
 class StudyError(ValueError):
     """Bad study arguments or a study directory that cannot be used (e.g. other arguments)."""
+
+
+class MixedMachinesWarning(UserWarning):
+    """A study's chunks come from more than one machine or software stack (or from an unknown
+    one): its rows agree only within the cross-machine tolerance, not bitwise."""
 
 
 def draw_stimulations(n: int, seed: int) -> np.ndarray:
@@ -166,6 +190,8 @@ class StudySummary:
     ``study_path`` are then None and ``counts`` covers the finished chunks only.
     Times are in s; ``wall_time_s``, ``simulation_time_s``, ``simulation_fraction`` and
     ``trials_per_second`` describe this run, the ``total_*`` fields every run of the study.
+    ``mixed_machines`` is True unless every finished chunk is known to come from one machine and
+    software stack (:func:`brake_env.machine.platform_key`).
     """
 
     out_dir: Path
@@ -193,6 +219,7 @@ class StudySummary:
     trials_path: Path | None = None
     study_path: Path | None = None
     trials_sha256: str | None = None
+    mixed_machines: bool = False
     record: dict[str, Any] = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict[str, Any]:
@@ -244,21 +271,6 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _versions() -> dict[str, str]:
-    import numba
-
-    import brake_env
-
-    return {
-        "brake_env": brake_env.__version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "pandas": pd.__version__,
-        "pyarrow": pa.__version__,
-    }
 
 
 def _pulse_record(pulse: CrashPulse) -> dict[str, Any]:
@@ -338,20 +350,35 @@ def _chunk_frame(frame: pd.DataFrame, start: int) -> pd.DataFrame:
 
 
 def _write_chunk(path: Path, frame: pd.DataFrame, fingerprint: str, k: int, start: int,
-                 stop: int) -> None:
+                 stop: int, machine: dict[str, Any]) -> None:
+    """Write chunk k (rows start..stop-1) with its stamp and the record of the machine that
+    computed it."""
     table = pa.Table.from_pandas(frame, preserve_index=False)
     stamp = json.dumps({"fingerprint": fingerprint, "chunk": k, "start": start, "stop": stop})
     table = table.replace_schema_metadata({**(table.schema.metadata or {}),
-                                           _CHUNK_META_KEY: stamp.encode()})
+                                           _CHUNK_META_KEY: stamp.encode(),
+                                           _CHUNK_MACHINE_KEY: json.dumps(machine).encode()})
     _atomic_write_bytes(path, _table_bytes(table))
 
 
+def _chunk_machine(metadata: dict[bytes, bytes]) -> dict[str, Any] | None:
+    """The machine record of a chunk's schema metadata; None (machine unknown) when the chunk
+    has none or an unreadable one: the rows are still the study's, only their origin is lost."""
+    try:
+        machine = json.loads(metadata[_CHUNK_MACHINE_KEY])
+    except (KeyError, ValueError):
+        return None
+    return machine if isinstance(machine, dict) else None
+
+
 def _read_chunk(path: Path, fingerprint: str, k: int, start: int, stop: int,
-                stimulations: np.ndarray) -> pd.DataFrame | None:
-    """The chunk's rows if the file is a complete, intact chunk k of this study, else None."""
+                stimulations: np.ndarray) -> tuple[pd.DataFrame, dict[str, Any] | None] | None:
+    """The chunk's rows and machine record (None if unknown) if the file is a complete, intact
+    chunk k of this study, else None."""
     try:
         table = pq.read_table(path, page_checksum_verification=True)
-        stamp = json.loads((table.schema.metadata or {})[_CHUNK_META_KEY])
+        metadata = table.schema.metadata or {}
+        stamp = json.loads(metadata[_CHUNK_META_KEY])
         frame = table.to_pandas()
     except Exception:  # noqa: BLE001 - any failure to read means: recompute it
         return None
@@ -364,13 +391,14 @@ def _read_chunk(path: Path, fingerprint: str, k: int, start: int, stop: int,
     u = frame[list(STIMULATION_COLUMNS)].to_numpy(dtype=np.float64)
     if not np.array_equal(u, stimulations[start:stop]):
         return None
-    return frame
+    return frame, _chunk_machine(metadata)
 
 
 def _simulate_chunk_task(stimulations: np.ndarray, params_json: str, params_hash: str,
                          pulse_dict: dict[str, Any], key: str,
-                         workers: int) -> tuple[pd.DataFrame, float]:
-    """Dask task: simulate one chunk on a worker; returns the frame and the seconds it took."""
+                         workers: int) -> tuple[pd.DataFrame, float, dict[str, Any]]:
+    """Dask task: simulate one chunk on a worker; returns the frame, the seconds it took and the
+    worker's machine record (the client's machine is not the one that computed it)."""
     params = ModelParams.from_json(params_json)
     pulse = CrashPulse.from_dict(pulse_dict)
     if params.hash != params_hash or pulse_key(pulse) != key:
@@ -379,7 +407,7 @@ def _simulate_chunk_task(stimulations: np.ndarray, params_json: str, params_hash
                            f"{key}): mismatched brake_env versions on the cluster?")
     t0 = time.perf_counter()
     frame = simulate_trials(stimulations, params, pulse, workers=workers, crash="accepted")
-    return frame, time.perf_counter() - t0
+    return frame, time.perf_counter() - t0, machine_record()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -406,7 +434,8 @@ def count_trials(frame: pd.DataFrame) -> dict[str, int]:
 
 
 def _assemble(out_dir: Path, n_chunks: int) -> Path:
-    """Concatenate the chunk files in order into trials.parquet (deterministic bytes)."""
+    """Concatenate the chunk files in order into trials.parquet (deterministic bytes: the
+    chunks' schema metadata, stamps and machine records, stays behind in the chunks)."""
     frames = [pq.read_table(_chunk_path(out_dir, k)).to_pandas() for k in range(n_chunks)]
     frame = pd.concat(frames, ignore_index=True)
     frame.index = pd.RangeIndex(len(frame))
@@ -414,6 +443,78 @@ def _assemble(out_dir: Path, n_chunks: int) -> Path:
     path = out_dir / TRIALS
     _atomic_write_bytes(path, _table_bytes(table))
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# the machines that computed the chunks
+# ---------------------------------------------------------------------------------------------
+
+
+def _index_ranges(indices: list[int]) -> list[list[int]]:
+    """Sorted indices as inclusive [first, last] runs: [0, 1, 2, 4] -> [[0, 2], [4, 4]]."""
+    ranges: list[list[int]] = []
+    for k in sorted(indices):
+        if ranges and k == ranges[-1][1] + 1:
+            ranges[-1][1] = k
+        else:
+            ranges.append([k, k])
+    return ranges
+
+
+def _machines(computed_on: dict[int, dict[str, Any] | None], n: int,
+              chunk_size: int) -> list[dict[str, Any]]:
+    """``study.json``'s ``machines``: one entry per distinct machine record (None: unknown),
+    in the order of their first chunk, with its platform key, chunk index ranges and counts.
+
+    Records are told apart whole, so a kernel update between runs shows as a second entry with
+    the same platform key (and does not make the study mixed)."""
+    groups: dict[str, dict[str, Any]] = {}
+    indices: dict[str, list[int]] = {}
+    for k in sorted(computed_on):
+        record = computed_on[k]
+        canonical = json.dumps(record, sort_keys=True)
+        if canonical not in groups:
+            key = UNKNOWN_MACHINE if record is None else platform_key(record)
+            groups[canonical] = {"platform_key": key, "record": record, "chunks": [],
+                                 "n_chunks": 0, "n_trials": 0}
+            indices[canonical] = []
+        start, stop = _chunk_bounds(k, n, chunk_size)
+        groups[canonical]["n_chunks"] += 1
+        groups[canonical]["n_trials"] += stop - start
+        indices[canonical].append(k)
+    for canonical, entry in groups.items():
+        entry["chunks"] = _index_ranges(indices[canonical])
+    return list(groups.values())
+
+
+def _is_mixed(machines: list[dict[str, Any]]) -> bool:
+    """Whether the chunks are not all known to come from one machine and software stack (one
+    platform key, none unknown): only then do its rows agree bitwise with a one-machine run."""
+    keys = {m["platform_key"] for m in machines}
+    return len(keys) > 1 or UNKNOWN_MACHINE in keys
+
+
+def machine_label(entry: dict[str, Any]) -> str:
+    """One entry of ``study.json``'s ``machines`` in words: platform key, CPU model, ISA level,
+    C library, the numba version and target CPU, the numpy version, and the chunks computed
+    there."""
+    record = entry["record"]
+    count = entry["n_chunks"]
+    chunks = f"{count} chunk{'' if count == 1 else 's'} ({entry['n_trials']} trials)"
+    if record is None:
+        return f"{UNKNOWN_MACHINE} (not recorded in the chunk files) for {chunks}"
+    v = record.get("versions", {})
+    return (f"{entry['platform_key']} ({record.get('cpu_model')}, {record.get('isa_level')}, "
+            f"{record.get('libc') or record.get('os')}, numba {v.get('numba')} for "
+            f"{record.get('numba_cpu')}, numpy {v.get('numpy')}) for {chunks}")
+
+
+def _mixed_message(machines: list[dict[str, Any]]) -> str:
+    return ("the study's chunks do not all come from one known machine and software stack: "
+            + "; ".join(machine_label(m) for m in machines)
+            + ". Rows computed on different machines agree only within the cross-machine "
+              "tolerance documented in docs/reproducibility.md, not bitwise; run the study on "
+              "one machine (in a new directory) for bitwise reproducible rows")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -546,19 +647,21 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
     stimulations = draw_stimulations(n, seed)
     mode = "local" if scheduler is None else "dask"
 
-    # Which chunks are already done (intact and belonging to this study)?
+    # Which chunks are already done (intact and belonging to this study), and where were they
+    # computed (None: unknown)?
     done: dict[int, pd.DataFrame] = {}
+    computed_on: dict[int, dict[str, Any] | None] = {}
     recomputed = 0
     for k in range(n_chunks):
         path = _chunk_path(out, k)
         if path.exists():
-            frame = _read_chunk(path, fingerprint, k, *_chunk_bounds(k, n, chunk_size),
+            found = _read_chunk(path, fingerprint, k, *_chunk_bounds(k, n, chunk_size),
                                 stimulations)
-            if frame is None:
+            if found is None:
                 recomputed += 1
                 path.unlink()
             else:
-                done[k] = frame
+                done[k], computed_on[k] = found
     todo = [k for k in range(n_chunks) if k not in done]
     reused = len(done)
     if todo:
@@ -574,14 +677,17 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
         "started_utc": _now(), "mode": mode, "workers": workers, "wall_time_s": 0.0,
         "simulation_time_s": 0.0, "chunks_computed": 0, "trials_simulated": 0,
         "chunks_reused": reused, "chunks_recomputed": recomputed, "finished": False,
+        "machine_key": platform_key(machine_record()),
     }
     runs.append(run_entry)
 
-    def record(k: int, frame: pd.DataFrame, sim_seconds: float) -> None:
+    def record(k: int, frame: pd.DataFrame, sim_seconds: float,
+               machine: dict[str, Any]) -> None:
         start, stop = _chunk_bounds(k, n, chunk_size)
         chunk = _chunk_frame(frame, start)
-        _write_chunk(_chunk_path(out, k), chunk, fingerprint, k, start, stop)
+        _write_chunk(_chunk_path(out, k), chunk, fingerprint, k, start, stop, machine)
         done[k] = chunk
+        computed_on[k] = machine
         run_entry["simulation_time_s"] += sim_seconds
         run_entry["chunks_computed"] += 1
         run_entry["trials_simulated"] += stop - start
@@ -601,13 +707,17 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
                 t0 = time.perf_counter()
                 frame = simulate_trials(stimulations[start:stop], params, pulse, workers=workers,
                                         crash="accepted")
-                record(k, frame, time.perf_counter() - t0)
+                record(k, frame, time.perf_counter() - t0, machine_record())
                 bar.update(stop - start)
         elif todo:
             _run_dask(scheduler, todo, stimulations, n, chunk_size, params, pulse, fingerprint,
                       workers, record, bar, run_entry)
 
     complete = len(done) == n_chunks
+    machines = _machines(computed_on, n, chunk_size)
+    mixed = _is_mixed(machines)
+    if complete and mixed:
+        warnings.warn(_mixed_message(machines), MixedMachinesWarning, stacklevel=3)
     run_entry["finished"] = complete
     trials_path = study_path = None
     sha = None
@@ -638,11 +748,11 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
         total_trials_per_second=(counts["total"] / total_wall) if complete and total_wall > 0
         else None,
         params_hash=params.hash, pulse_key=pulse_key(pulse), mode=mode,
-        trials_path=trials_path, trials_sha256=sha,
+        trials_path=trials_path, trials_sha256=sha, mixed_machines=mixed,
     )
     if complete:
         record_json = _study_record(summary, identity, fingerprint, params, pulse, runs,
-                                    run_entry)
+                                    run_entry, machines)
         study_path = out / STUDY
         _atomic_write_json(study_path, record_json)
         summary.study_path = study_path
@@ -652,8 +762,8 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
 
 def _study_record(s: StudySummary, identity: dict[str, Any], fingerprint: str,
                   params: ModelParams, pulse: CrashPulse, runs: list[dict[str, Any]],
-                  run_entry: dict[str, Any]) -> dict[str, Any]:
-    versions = _versions()
+                  run_entry: dict[str, Any], machines: list[dict[str, Any]]) -> dict[str, Any]:
+    versions = machine_record()["versions"]
     if s.mode == "dask":
         import dask
         import distributed
@@ -700,6 +810,8 @@ def _study_record(s: StudySummary, identity: dict[str, Any], fingerprint: str,
                     "Dask: summed task time / (wall time x worker threads)).",
         },
         "versions": versions,
+        "machines": machines,
+        "mixed_machines": s.mixed_machines,
         "params_hash": s.params_hash,
         "pulse": _pulse_record(pulse),
         "params": params.to_dict(),
@@ -709,7 +821,8 @@ def _study_record(s: StudySummary, identity: dict[str, Any], fingerprint: str,
 
 def _run_dask(scheduler: Any, todo: list[int], stimulations: np.ndarray, n: int,
               chunk_size: int, params: ModelParams, pulse: CrashPulse, fingerprint: str,
-              workers: int | None, record: Callable[[int, pd.DataFrame, float], None],
+              workers: int | None,
+              record: Callable[[int, pd.DataFrame, float, dict[str, Any]], None],
               bar: Any, run_entry: dict[str, Any]) -> None:
     try:
         from distributed import Client, as_completed
@@ -752,8 +865,8 @@ def _run_dask(scheduler: Any, todo: list[int], stimulations: np.ndarray, n: int,
         with client.as_current():
             for fut in as_completed([f for _, f in futures.values()]):
                 k, _ = futures[fut.key]
-                frame, seconds = fut.result()
-                record(k, frame, seconds)
+                frame, seconds, machine = fut.result()
+                record(k, frame, seconds, machine)
                 start, stop = _chunk_bounds(k, n, chunk_size)
                 bar.update(stop - start)
                 fut.release()

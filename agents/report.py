@@ -16,6 +16,12 @@
     DIR/risk_map_fit.json         our fitted risk map (brake_env.risk.RiskMap.to_dict())
     DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality
 
+The provenance table names the machine and software stack that computed the trials (CPU
+model, ISA level, C library, numba and numpy; ``study.json``'s ``machines``), and a study
+computed on more than one gets a note beneath it: its rows agree across machines only within the
+cross-machine tolerance, not bit for bit.  A study.json from before machines were recorded says
+"machine not recorded".
+
 Standard deviations are sample SDs (ddof = 1).  Means of forces are over the crashed, stable trials
 with finite peaks, which are exactly the accepted trials whose crash could be integrated.
 
@@ -37,7 +43,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 
-from agents.baseline import STUDY, StudyError, read_trials
+from agents.baseline import STUDY, StudyError, machine_label, read_trials
 from agents.regression import fit
 from brake_env.injury import (
     CALCANEAL_FRACTURE_THRESHOLD_N,
@@ -777,6 +783,29 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
     return path
 
 
+MACHINE_NOT_RECORDED = "machine not recorded"
+"""The provenance of a study.json written before studies recorded their machines."""
+
+
+def _machine_provenance(study: dict[str, Any]) -> tuple[str, str | None]:
+    """The provenance table's machine cell, and for a study computed on more than one machine
+    or software stack the note to show beneath the table (None otherwise)."""
+    machines = study.get("machines")
+    if not machines:
+        return MACHINE_NOT_RECORDED, None
+    labels = "; ".join(machine_label(m) for m in machines)
+    if not study.get("mixed_machines"):
+        return labels, None
+    count = len({m["platform_key"] for m in machines})
+    # a study reassembled from old chunks alone has one "machine", and it is unknown
+    where = f"computed on {count} machines/software stacks" if count > 1 else \
+        "the machine that computed the chunks is not recorded"
+    note = (f"**Mixed machines**: {where}: {labels}; rows from different machines agree within "
+            "the documented cross-machine tolerance (docs/reproducibility.md), not bit for "
+            "bit.\n")
+    return f"**mixed**: {where} (see below)", note
+
+
 def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptance: pd.DataFrame,
               pre: pd.DataFrame, peaks: pd.DataFrame, coefs: pd.DataFrame,
               injury: pd.DataFrame, times: pd.DataFrame, coverage: dict[str, float],
@@ -786,6 +815,7 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
     t = study.get("timing", {})
     v = study.get("versions", {})
     pulse = study.get("pulse", {})
+    machine, mixed_note = _machine_provenance(study)
     out: list[str] = []
     out.append("# Random-activation baseline study\n")
     out.append("Hardin, Su & van den Bogert (2004) method (SPEC.md section 8): uniform random "
@@ -802,6 +832,7 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
                         f"{_fmt(pulse.get('peak_deceleration_g'))} g; key `{pulse.get('key')}`)"],
         ["crash window", "–" if window is None else f"{1e3 * window:g} ms after impact"],
         ["versions", ", ".join(f"{k} {val}" for k, val in v.items())],
+        ["machine", machine],
         ["wall time (this run)", f"{_fmt(t.get('wall_time_s'))} s, "
                                  f"{_fmt(t.get('trials_per_second'))} trials/s, "
                                  f"{_pct(t.get('simulation_fraction'))} inside simulate_trials "
@@ -812,6 +843,8 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
         ["trials.parquet sha256", f"`{study.get('files', {}).get('trials_sha256')}`"],
     ]
     out.append(_md(["", ""], info, "ll") + "\n")
+    if mixed_note is not None:
+        out.append(mixed_note)
 
     out.append("## Acceptance\n")
     out.append(_md(["criterion", "count", "fraction"],

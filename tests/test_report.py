@@ -8,10 +8,12 @@ and the "not recorded" path on a tiny study stripped of the kinematic columns.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
 import re
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -30,6 +32,7 @@ from agents.report import (
     write_report,
 )
 from brake_env.cli import main
+from brake_env.machine import machine_record, platform_key
 from brake_env.risk import COEFFICIENT_NAMES, OUTPUTS, paper_risk_map
 
 N = 150
@@ -138,6 +141,51 @@ def test_report_statistics_match_parquet(reported):
     assert f"| accepted (every criterion met) | {acc['accepted']} |" in text
     assert f"n = {len(accepted)})" in text
     assert paper_style(paper["F_RF"].coefficients[0], paper["F_RF"].standard_errors[0]) in text
+
+
+def _machine_row(text: str) -> str:
+    return next(line for line in text.splitlines() if line.startswith("| machine |"))
+
+
+def test_report_names_the_machine(reported):
+    study, _ = reported
+    text = (study / "report.md").read_text()
+    here = machine_record()
+    row = _machine_row(text)
+    for part in (platform_key(here), here["cpu_model"], here["isa_level"],
+                 f"numba {here['versions']['numba']} for {here['numba_cpu']}",
+                 f"numpy {here['versions']['numpy']}", "3 chunks (150 trials)"):
+        assert part in row, part
+    assert "mixed" not in text.lower()
+
+
+def test_report_of_a_mixed_study(reported, tmp_path):
+    """Two chunks computed here, one on a machine with another CPU and numpy (as study.json
+    records it): the provenance says "mixed" and a note beneath it names both machines."""
+    study, _ = reported
+    d = tmp_path / "mixed"
+    shutil.copytree(study, d)
+    record = json.loads((d / "study.json").read_text())
+    [here] = record["machines"]
+    other = copy.deepcopy(here)
+    other["record"]["cpu_model"] = "Other CPU 9000"
+    other["record"]["versions"]["numpy"] = "0.0.other"
+    other["platform_key"] = platform_key(other["record"])
+    here.update(chunks=[[0, 0], [2, 2]], n_chunks=2, n_trials=100)
+    other.update(chunks=[[1, 1]], n_chunks=1, n_trials=50)
+    record["machines"].append(other)
+    record["mixed_machines"] = True
+    (d / "study.json").write_text(json.dumps(record))
+    text = write_report(d).read_text()
+    assert "**mixed**: computed on 2 machines/software stacks" in _machine_row(text)
+    note = next(line for line in text.splitlines() if line.startswith("**Mixed machines**"))
+    for part in (here["platform_key"], other["platform_key"], "Other CPU 9000",
+                 "numpy 0.0.other", "2 chunks (100 trials)", "1 chunk (50 trials)",
+                 "agree within the documented cross-machine tolerance",
+                 "not bit for bit"):
+        assert part in note, part
+    # The note sits right under the provenance table, before the first section.
+    assert text.index("**Mixed machines**") < text.index("## Acceptance")
 
 
 def test_paper_style():
@@ -375,6 +423,7 @@ def test_fidelity_section_of_an_old_study(tmp_path):
     trials.drop(columns=gone, errors="ignore").to_parquet(old / "trials.parquet")
     record = json.loads((old / "study.json").read_text())
     del record["pulse"]
+    del record["machines"], record["mixed_machines"]
     # An old study's record names its own table.
     record["files"]["trials_sha256"] = hashlib.sha256(
         (old / "trials.parquet").read_bytes()).hexdigest()
@@ -383,6 +432,7 @@ def test_fidelity_section_of_an_old_study(tmp_path):
     section = text[text.index("## Fidelity"):text.index("## Figures")]
     assert section.count("not recorded") >= 1 + len(KINEMATIC_VARIABLES) + 4
     assert "100 ms assumed" in section
+    assert "| machine | machine not recorded |" in text
     assert "| F_CF |" in section  # the peak times are still there
     assert not (old / "figures" / "kinematics.png").exists()
     assert "kinematics.png" not in text

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,16 @@ import pyarrow.parquet as pq
 import pytest
 
 from agents import baseline
-from agents.baseline import StudyError, draw_stimulations, run_study, study_columns
+from agents.baseline import (
+    MixedMachinesWarning,
+    StudyError,
+    draw_stimulations,
+    run_study,
+    study_columns,
+)
 from brake_env import ModelParams, half_sine_pulse, simulate_trials
 from brake_env.cli import COMMANDS, main
+from brake_env.machine import machine_record, platform_key
 from brake_env.params import MUSCLE_NAMES
 
 N = 200
@@ -34,8 +42,29 @@ SEED = 3
 ARGS = ["--n", str(N), "--seed", str(SEED), "--chunk-size", str(CHUNK), "--no-progress"]
 
 
+MACHINE_KEY = b"brake_env.study_chunk_machine"
+
+
 def _bytes(path: Path) -> bytes:
     return Path(path).read_bytes()
+
+
+def _other_machine() -> dict:
+    """This machine's record with another CPU and numpy: a machine whose rows may differ."""
+    other = machine_record()
+    other.update(cpu_model="Other CPU 9000", isa_level="x86-64-v4")
+    other["versions"]["numpy"] = "0.0.other"
+    return other
+
+
+def _set_chunk_machine(path: Path, record: dict | None) -> None:
+    """Rewrite a chunk file's machine record (None: remove it, as in a chunk written before
+    machines were recorded), keeping its rows and its stamp."""
+    table = pq.read_table(path)
+    metadata = {k: v for k, v in table.schema.metadata.items() if k != MACHINE_KEY}
+    if record is not None:
+        metadata[MACHINE_KEY] = json.dumps(record).encode()
+    pq.write_table(table.replace_schema_metadata(metadata), path, **baseline._PARQUET_OPTIONS)
 
 
 @pytest.fixture(scope="module")
@@ -112,9 +141,85 @@ def test_small_study_end_to_end(reference):
 
     assert study["files"]["trials_sha256"] == hashlib.sha256(
         _bytes(out / "trials.parquet")).hexdigest()
-    # No timestamps or paths in the table's metadata.
+    # No timestamps, paths or machines in the table's metadata.
     meta = pq.read_metadata(out / "trials.parquet")
     assert b"brake_env.study_chunk" not in (meta.metadata or {})
+    assert MACHINE_KEY not in (meta.metadata or {})
+
+
+def test_study_records_its_machine(reference, tmp_path):
+    out, _ = reference
+    here = machine_record()
+    study = json.loads((out / "study.json").read_text())
+    assert study["machines"] == [{"platform_key": platform_key(here), "record": here,
+                                  "chunks": [[0, 4]], "n_chunks": 5, "n_trials": N}]
+    assert study["mixed_machines"] is False
+    assert [r["machine_key"] for r in json.loads((out / "runs.json").read_text())] == [
+        platform_key(here)]
+    for chunk in sorted((out / "chunks").glob("chunk-*.parquet")):
+        assert json.loads(pq.read_schema(chunk).metadata[MACHINE_KEY]) == here
+    # Reassembling one machine's chunks does not warn.
+    d = tmp_path / "copy"
+    shutil.copytree(out, d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MixedMachinesWarning)
+        again = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert again.chunks_reused == 5 and not again.mixed_machines
+
+
+def test_chunks_from_another_machine_make_a_mixed_study(reference, tmp_path):
+    """Chunk 1 computed elsewhere (its machine record rewritten, its stamp kept), chunks 3 and 4
+    still to do: the resumed study keeps chunk 1, says it is mixed and warns, and its table is
+    byte for byte the unmixed one (the machine records stay in the chunks)."""
+    out, _ = reference
+    d = tmp_path / "mixed"
+    shutil.copytree(out, d)
+    for k in (3, 4):
+        (d / "chunks" / f"chunk-{k:05d}.parquet").unlink()
+    other = _other_machine()
+    _set_chunk_machine(d / "chunks" / "chunk-00001.parquet", other)
+    with pytest.warns(MixedMachinesWarning, match=r"(?s)do not all come from one known machine"
+                      r".*Other CPU 9000.*cross-machine tolerance .*docs/reproducibility.md, "
+                      r"not bitwise"):
+        summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert summary.complete and summary.chunks_reused == 3 and summary.chunks_computed == 2
+    assert summary.mixed_machines
+    study = json.loads((d / "study.json").read_text())
+    assert study["mixed_machines"] is True
+    here = machine_record()
+    assert [(m["platform_key"], m["record"], m["chunks"], m["n_chunks"], m["n_trials"])
+            for m in study["machines"]] == [
+        (platform_key(here), here, [[0, 0], [2, 4]], 4, 4 * CHUNK),
+        (platform_key(other), other, [[1, 1]], 1, CHUNK)]
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+
+
+def test_a_chunk_without_a_machine_record_counts_as_unknown(reference, tmp_path):
+    """A chunk written before chunks recorded their machine is reused (it belongs to the study)
+    but its machine is "unknown", which makes the study mixed."""
+    out, _ = reference
+    d = tmp_path / "old"
+    shutil.copytree(out, d)
+    _set_chunk_machine(d / "chunks" / "chunk-00002.parquet", None)
+    with pytest.warns(MixedMachinesWarning, match=r"unknown \(not recorded in the chunk files\) "
+                                                  r"for 1 chunk \("):
+        summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    assert summary.chunks_reused == 5 and summary.chunks_computed == 0
+    study = json.loads((d / "study.json").read_text())
+    assert study["mixed_machines"] is True
+    assert [(m["platform_key"], m["record"], m["chunks"]) for m in study["machines"]] == [
+        (platform_key(machine_record()), machine_record(), [[0, 1], [3, 4]]),
+        ("unknown", None, [[2, 2]])]
+    assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
+    # Old chunks alone: one "machine", but not known to be one, so still mixed.
+    for chunk in (d / "chunks").glob("chunk-*.parquet"):
+        _set_chunk_machine(chunk, None)
+    with pytest.warns(MixedMachinesWarning, match="for 5 chunks"):
+        run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False)
+    study = json.loads((d / "study.json").read_text())
+    assert study["mixed_machines"] is True
+    assert [(m["platform_key"], m["chunks"]) for m in study["machines"]] == [("unknown",
+                                                                               [[0, 4]])]
 
 
 def test_rows_equal_direct_simulation(reference):
@@ -333,21 +438,33 @@ def test_scheduler_without_dask(tmp_path, monkeypatch):
 
 
 def test_dask_local_cluster_equals_local_run(reference, tmp_path):
+    """The same bytes on a two-process Dask cluster; each chunk records its worker's machine,
+    which the second half of the study pretends is another one."""
     distributed = pytest.importorskip("distributed")
     out, _ = reference
     d = tmp_path / "dask"
+    other = _other_machine()
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None, host="127.0.0.1") as cluster:
         # Half through the address (as the CLI does), the rest through a Client object.
         part = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False, max_chunks=2,
                          scheduler=cluster.scheduler_address)
-        assert not part.complete and part.chunks_done == 2
+        assert not part.complete and part.chunks_done == 2 and not part.mixed_machines
         with distributed.Client(cluster) as client:
-            summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
-                                scheduler=client)
+            # The workers' processes report another machine from now on; the client does not.
+            client.run(exec, "import agents.baseline as b\n"
+                             f"b.machine_record = lambda: {other!r}", {})
+            with pytest.warns(MixedMachinesWarning, match="Other CPU 9000"):
+                summary = run_study(d, n=N, seed=SEED, chunk_size=CHUNK, progress=False,
+                                    scheduler=client)
     assert summary.complete and summary.mode == "dask" and summary.chunks_computed == 3
     assert _bytes(d / "trials.parquet") == _bytes(out / "trials.parquet")
     study = json.loads((d / "study.json").read_text())
+    assert [(m["record"], m["chunks"]) for m in study["machines"]] == [
+        (machine_record(), [[0, 1]]), (other, [[2, 4]])]
+    assert study["mixed_machines"] is True
+    assert {r["machine_key"] for r in json.loads((d / "runs.json").read_text())} == {
+        platform_key(machine_record())}
     assert study["timing"]["mode"] == "dask" and study["timing"]["slots"] == 2
     assert "distributed" in study["versions"]
     assert 0 < study["timing"]["simulation_fraction"] <= 1.0

@@ -286,11 +286,14 @@ class BrakePostureEnv(gym.Env):
     * v0: Initial version (Hardin et al. 2004 protocol; brake-env 0.1, unreleased).  Its numbers
       changed before release with the integrator, ROS34PW2 instead of ROS2:
       `params.integrator` with `method="ros2"`, `max_step=2e-3`, `max_step_crash=2e-4` gives
-      the earlier ones bit for bit.  They changed again with the calibrated cabin of round 4
-      (52 deg toepan, the seated fit) and the belt damping's onset (parameter hash
-      `e4639343ee9465c2`); `tests/golden_rollouts.py`'s `ROS2_RECORD_PHYSICS` restores the
-      physics before it.
-      The info gained `peak_seat_force` later, with no number changed.
+      the earlier ones (within the cross-machine tolerance).  They changed again with the
+      calibrated cabin of round 4 (52 deg toepan, the seated fit) and the belt damping's onset
+      (parameter hash `e4639343ee9465c2`); `tests/golden_rollouts.py`'s `ROS2_RECORD_PHYSICS`
+      restores the physics before it.
+      The info gained `peak_seat_force` later, with no number changed.  The numbers then moved
+      in their last bits only, within the cross-machine tolerance (docs/reproducibility.md), when
+      the starting posture, the integrator's coefficients and the kinetic energy stopped
+      depending on the CPU's BLAS and LAPACK kernels; no physics changed.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}

@@ -258,7 +258,15 @@ def _kinetic(qd, segments, phi, omega, j_origin, j_phi, bias):
     Q = np.zeros(N_COORDS)
     mass_matrix_and_bias(segments, phi, omega, j_origin, j_phi, bias, 0.0, 0.0, M, Q,
                          np.empty((2, N_COORDS)))
-    return 0.5 * (qd @ (M @ qd))
+    # Written out, not qd @ (M @ qd): numba hands @ to the BLAS of scipy, whose kernels (chosen
+    # for the CPU at run time) sum in their own order (docs/reproducibility.md).
+    energy = 0.0
+    for i in range(N_COORDS):
+        row = 0.0
+        for j in range(N_COORDS):
+            row += M[i, j] * qd[j]
+        energy += qd[i] * row
+    return 0.5 * energy
 
 
 @kernel
