@@ -69,3 +69,49 @@ def test_every_import_is_a_core_dependency_or_a_lazy_optional_one():
             missing[module] = sorted({f for f, _ in places})
     assert not missing, ("imported but not in pyproject's [project] dependencies: "
                          f"{missing}")
+
+
+LOCK = ROOT / "requirements.lock"
+
+
+def _locked_versions() -> dict[str, str]:
+    pins = {}
+    for line in LOCK.read_text(encoding="utf-8").splitlines():
+        if line and not line.startswith((" ", "#")):
+            name, _, version = line.partition("==")
+            assert version, f"requirements.lock: {line!r} is not pinned with =="
+            pins[_normalised(name)] = version.strip()
+    return pins
+
+
+def test_the_lock_file_pins_every_dependency_within_pyprojects_ranges():
+    """requirements.lock (what CI installs, so that a result can be reproduced on the same
+    software stack later) pins every core and test dependency of pyproject.toml at a version
+    that pyproject allows: a range changed without locking again fails here."""
+    from packaging.requirements import Requirement
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    pins = _locked_versions()
+    assert len(pins) > 50 and "torch" in pins
+    outside = {}
+    for spec in [*project["dependencies"], *project["optional-dependencies"]["test"]]:
+        requirement = Requirement(spec)
+        version = pins.get(_normalised(requirement.name))
+        if version is None or not requirement.specifier.contains(version, prereleases=True):
+            outside[str(requirement)] = version
+    assert not outside, f"not locked within pyproject's range (locked version): {outside}"
+
+
+def test_the_installed_stack_is_the_locked_one_when_installed_from_the_lock():
+    """In an environment installed from requirements.lock (CI's), every locked distribution is
+    installed at exactly its locked version."""
+    pins = _locked_versions()
+    installed = {_normalised(d.metadata["Name"]): d.version
+                 for d in importlib.metadata.distributions()}
+    if installed.get("torch") != pins["torch"] or installed.get("numpy") != pins["numpy"]:
+        import pytest
+
+        pytest.skip("not installed from requirements.lock")
+    differing = {name: (version, installed.get(name)) for name, version in pins.items()
+                 if installed.get(name) != version}
+    assert not differing, f"locked (installed) versions differ: {differing}"
