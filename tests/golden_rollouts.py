@@ -1,10 +1,13 @@
 """Fixed-seed rollouts of both environments (single and vector), canonicalised for exact
-comparison: the record that a refactor must reproduce bit for bit.
+comparison: the record that a refactor must reproduce, and that another machine must reproduce
+within :data:`CROSS_MACHINE` (docs/reproducibility.md).
 
-``python tests/golden_rollouts.py`` rewrites ``tests/data/golden_rollouts.json.gz``; do that only
-when a change is *meant* to alter the environments' numbers, and say so in the commit.
-``tests/data/golden_rollouts_ros2.json.gz`` is never rewritten: the record of brake-env 0.1's
-integrator, which ``method="ros2"`` must keep reproducing.
+``python tests/golden_rollouts.py`` rewrites ``tests/data/golden_rollouts.json.gz`` and the record
+of the machine that wrote it (``golden_rollouts.machine.json``; on that machine and software stack
+the rollouts must match bit for bit); do that only when a change is *meant* to alter the
+environments' numbers, and say so in the commit.  ``tests/data/golden_rollouts_ros2.json.gz`` is
+never rewritten: the record of brake-env 0.1's integrator, which ``method="ros2"`` must keep
+reproducing.
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +25,13 @@ import gymnasium as gym
 import numpy as np
 
 import brake_env  # noqa: F401  (registers the environments)
+from brake_env.machine import machine_record
 from brake_env.params import ModelParams
 
 GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts.json.gz"
+GOLDEN_MACHINE_PATH = Path(__file__).parent / "data" / "golden_rollouts.machine.json"
+"""The :func:`brake_env.machine.machine_record` of the machine and software stack that wrote
+:data:`GOLDEN_PATH`."""
 ROS2_GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts_ros2.json.gz"
 """The same rollouts recorded with brake-env 0.1's ROS2 integrator (before ROS34PW2 became the
 default), reproduced by :data:`ROS2_INTEGRATOR`."""
@@ -117,11 +126,101 @@ def rollouts(integrator: dict[str, Any] | None = None,
     })
 
 
+@dataclass(frozen=True)
+class Tolerance:
+    """How far a recomputed rollout may lie from a record.
+
+    Every float within ``relative`` times its quantity's scale: the largest magnitude that
+    quantity (an info entry, the reward, an observation vector: the path with every list index
+    dropped) takes anywhere in the record, because round-off reaches a quantity in proportion to
+    its typical size, not to its value at one instant (a belt force of 1e-12 N at first touch
+    carries the noise of the kilonewtons it reaches later).  float32 values (observations) may
+    differ by one float32 rounding more; peak times (``t_*`` entries, s) by ``peak_time``.
+    Integers, booleans, strings, keys, lengths and dtypes must be equal."""
+
+    relative: float
+    peak_time: float
+
+
+CROSS_MACHINE = Tolerance(relative=1e-6, peak_time=1e-3)
+"""The tolerance that the recorded rollouts hold on any machine: measured, they lie within
+2.2e-8 of their quantities' scales on glibc's other math path and 2.4e-8 on an AVX-512 machine
+(with the code before the CPU-independent setup), peak times within 4e-9 s; so 1e-6 leaves a
+margin of 40, and peak times are held to one crash step (1 ms).  docs/reproducibility.md."""
+ROS2_RECORD = Tolerance(relative=1e-4, peak_time=1e-3)
+"""The tolerance of the ROS2 record (another machine, brake-env 0.1): its first BrakePosture-v0
+episode crashes near a step-size decision, so the crash's step grid shifts by 3.5e-9 s on a
+machine with FMA and the peaks sampled on it move by up to 4.2e-6 of their scales (1.3e-13 on
+glibc's other math path): 1e-4 leaves a margin of 24."""
+
+
+def _quantity(path: str) -> str:
+    return re.sub(r"\[\d+\]", "[]", path)
+
+
+def quantity_scales(record: Any, path: str = "", scales: dict[str, float] | None = None
+                    ) -> dict[str, float]:
+    """Largest magnitude of every float quantity of ``record`` (path without list indices)."""
+    scales = {} if scales is None else scales
+    if isinstance(record, dict):
+        for key, value in record.items():
+            quantity_scales(value, f"{path}.{key}", scales)
+    elif isinstance(record, list):
+        for value in record:
+            quantity_scales(value, f"{path}[]", scales)
+    elif isinstance(record, float):
+        scales[path] = max(scales.get(path, 0.0), abs(record))
+    return scales
+
+
+def differences(now: Any, recorded: Any, tolerance: Tolerance) -> list[str]:
+    """Every place where canonical rollouts ``now`` lie outside ``tolerance`` of ``recorded``,
+    as ``"path: now != recorded (...)"`` lines; empty when they agree."""
+    found: list[str] = []
+    _compare(now, recorded, tolerance, quantity_scales(recorded), "", False, False, found)
+    return found
+
+
+def _compare(now: Any, recorded: Any, tolerance: Tolerance, scales: dict[str, float],
+             path: str, float32: bool, peak_time: bool, found: list[str]) -> None:
+    if type(now) is not type(recorded):
+        found.append(f"{path}: {type(now).__name__} {now!r:.80} != "
+                     f"{type(recorded).__name__} {recorded!r:.80}")
+    elif isinstance(now, dict):
+        if now.keys() != recorded.keys():
+            found.append(f"{path}: keys differ: {sorted(set(now) ^ set(recorded))}")
+            return
+        single = float32 or now.get("dtype") == "float32"
+        for key in now:
+            _compare(now[key], recorded[key], tolerance, scales, f"{path}.{key}", single,
+                     key.removeprefix("_").startswith("t_"), found)
+    elif isinstance(now, list):
+        if len(now) != len(recorded):
+            found.append(f"{path}: length {len(now)} != {len(recorded)}")
+            return
+        for k, (a, b) in enumerate(zip(now, recorded, strict=True)):
+            _compare(a, b, tolerance, scales, f"{path}[{k}]", float32, peak_time, found)
+    elif isinstance(now, float):
+        if peak_time:
+            allowed = tolerance.peak_time
+        else:
+            allowed = tolerance.relative * scales[_quantity(path)]
+            if float32:
+                allowed += float(np.spacing(np.float32(abs(recorded))))
+        if not abs(now - recorded) <= allowed:
+            found.append(f"{path}: {now!r} != {recorded!r} (differs by "
+                         f"{abs(now - recorded):.3g}, allowed {allowed:.3g})")
+    elif now != recorded:
+        found.append(f"{path}: {now!r} != {recorded!r}")
+
+
 def main() -> int:
     GOLDEN_PATH.parent.mkdir(parents=True, exist_ok=True)
     with gzip.open(GOLDEN_PATH, "wt", encoding="utf-8") as f:
         json.dump(rollouts(), f, separators=(",", ":"))
-    print(f"wrote {GOLDEN_PATH} ({GOLDEN_PATH.stat().st_size} bytes)")
+    GOLDEN_MACHINE_PATH.write_text(json.dumps(machine_record(), indent=2) + "\n",
+                                   encoding="utf-8")
+    print(f"wrote {GOLDEN_PATH} ({GOLDEN_PATH.stat().st_size} bytes) and {GOLDEN_MACHINE_PATH}")
     return 0
 
 

@@ -1,18 +1,30 @@
-"""The environments reproduce, bit for bit, the fixed-seed rollouts recorded before the protocol
-and kernel refactor (issue 7): observations, rewards, terminations and every info entry."""
+"""The environments reproduce the recorded fixed-seed rollouts (observations, rewards,
+terminations and every info entry): within :data:`~golden_rollouts.CROSS_MACHINE` on any
+machine, and bit for bit on the machine and software stack that recorded them."""
 
 from __future__ import annotations
 
+import copy
+import functools
 import gzip
 import json
+import operator
 
+import numpy as np
+import pytest
 from golden_rollouts import (
+    CROSS_MACHINE,
+    GOLDEN_MACHINE_PATH,
     GOLDEN_PATH,
     ROS2_GOLDEN_PATH,
     ROS2_INTEGRATOR,
+    ROS2_RECORD,
     ROS2_RECORD_PHYSICS,
+    differences,
     rollouts,
 )
+
+from brake_env.machine import machine_record, platform_key
 
 
 def _first_difference(a, b, path="") -> str | None:
@@ -72,11 +84,83 @@ def test_added_outputs_are_in_the_rollouts():
         assert f"pre_impact_{name}" not in stripped and name not in stripped["summary"]
 
 
-def test_rollouts_match_the_recorded_golden_file_bitwise():
+@functools.cache
+def _golden() -> str:
     with gzip.open(GOLDEN_PATH, "rt", encoding="utf-8") as f:
-        golden = json.load(f)
-    now = json.loads(json.dumps(rollouts()))
+        return f.read()
+
+
+@functools.cache
+def _now() -> str:
+    return json.dumps(rollouts())
+
+
+def _report(found: list[str]) -> str:
+    return "\n".join(found[:10]) + (f"\n... {len(found) - 10} more" if len(found) > 10 else "")
+
+
+def test_rollouts_match_the_recorded_golden_file_within_the_cross_machine_tolerance():
+    found = differences(json.loads(_now()), json.loads(_golden()), CROSS_MACHINE)
+    assert not found, _report(found)
+
+
+def test_rollouts_match_the_golden_file_bitwise_on_the_machine_that_recorded_it():
+    """On the machine and software stack that wrote the record (the same CPU model too: no
+    other CPU is assumed to give the same last bits), nothing may move at all: a refactor that
+    changes a last bit is caught here, where the cross-machine tolerance would let it pass."""
+    recorded = json.loads(GOLDEN_MACHINE_PATH.read_text(encoding="utf-8"))
+    here = machine_record()
+    if (platform_key(here), here["cpu_model"]) != (platform_key(recorded),
+                                                     recorded["cpu_model"]):
+        changed = sorted(k for k in recorded if recorded[k] != here.get(k))
+        pytest.skip(f"recorded on another machine or software stack (differs in {changed}): "
+                    "compared within the cross-machine tolerance only")
+    now, golden = json.loads(_now()), json.loads(_golden())
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
+
+
+def _move(record: dict, path: tuple, factor: float) -> dict:
+    """A copy of ``record`` with the float at ``path`` moved by ``factor`` times what
+    :data:`CROSS_MACHINE` allows there: one crash step for a peak time; else the relative
+    tolerance times the largest magnitude of the quantity anywhere in the record (plus a float32
+    rounding for an observation)."""
+    moved = copy.deepcopy(record)
+    parent = functools.reduce(operator.getitem, path[:-1], moved)
+    value = parent[path[-1]]
+    if any(isinstance(key, str) and key.startswith("t_") for key in path):
+        allowed = CROSS_MACHINE.peak_time
+    else:
+        allowed = CROSS_MACHINE.relative * _largest(record, path)
+        if "obs" in path:
+            allowed += float(np.spacing(np.float32(abs(value))))
+    parent[path[-1]] = value + factor * allowed
+    return moved
+
+
+def _largest(record, path: tuple) -> float:
+    """Largest magnitude of the quantity at ``path`` (same keys, any list indices)."""
+    if not path:
+        return abs(record) if isinstance(record, float) else 0.0
+    key, rest = path[0], path[1:]
+    if isinstance(key, int):
+        return max(_largest(item, rest) for item in record)
+    return _largest(record[key], rest) if key in record else 0.0
+
+
+@pytest.mark.parametrize("path", [
+    ("crash_single", 0, 0, "info", "heel_distance"),
+    ("crash_single", 1, -1, "reward"),
+    ("crash_single", 0, -1, "info", "summary", "F_AJ"),
+    ("crash_single", 0, -1, "info", "summary", "t_F_AJ"),
+    ("crash_vector", 5, "obs", "data", 7),
+])
+def test_a_value_moved_by_ten_tolerances_fails_the_comparison(path):
+    """The comparison can fail: a recorded value moved by 10x what the tolerance allows there
+    is reported, by its path; moved by half of it, it is not."""
+    golden = json.loads(_golden())
+    found = differences(_move(golden, path, 10.0), golden, CROSS_MACHINE)
+    assert len(found) == 1 and found[0].startswith(f".{path[0]}[{path[1]}]"), found
+    assert not differences(_move(golden, path, 0.5), golden, CROSS_MACHINE)
 
 
 SWITCH_FIXED = "crash_random_context"
@@ -87,10 +171,13 @@ SWITCH_FIXED = "crash_random_context"
 the integrator's accuracy."""
 
 
-def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
-    """The ROS2 path of the integrator is brake-env 0.1's integrator, bit for bit, except for
-    the stimulation switch inside a step (:data:`SWITCH_FIXED`), which moves only within the
-    integrator's accuracy: every episode summary value within 0.1 %, peak times within 0.5 ms.
+def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it():
+    """The ROS2 path of the integrator is brake-env 0.1's integrator (within
+    :data:`~golden_rollouts.ROS2_RECORD`: the record was made on another machine, before the
+    CPU-independent posture fit),
+    except for the stimulation switch inside a step (:data:`SWITCH_FIXED`), which moves only
+    within the integrator's accuracy: every episode summary value within 0.1 %, peak times
+    within 0.5 ms.
     The record predates :data:`ADDED_OUTPUTS`, which are left out of the comparison, and the
     physics defaults of today, so it is run on the physics of its time
     (:data:`ROS2_RECORD_PHYSICS`)."""
@@ -99,7 +186,8 @@ def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it_bitwise():
     now = _without_added_outputs(json.loads(json.dumps(rollouts(ROS2_INTEGRATOR,
                                                                 ROS2_RECORD_PHYSICS))))
     fixed_now, fixed_golden = now.pop(SWITCH_FIXED), golden.pop(SWITCH_FIXED)
-    assert _first_difference(now, golden) is None, _first_difference(now, golden)
+    found = differences(now, golden, ROS2_RECORD)
+    assert not found, _report(found)
     assert _first_difference(fixed_now, fixed_golden) is not None
     for episode_now, episode_golden in zip(fixed_now, fixed_golden, strict=True):
         summary_now = episode_now[-1]["info"]["summary"]
