@@ -107,21 +107,25 @@ def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> 
 
 FIT_MAX_ITERATIONS = 200
 """Most iterations of :func:`fit_least_squares`."""
+_DIFFERENCE_STEP = 2.0 ** -26
+"""Relative step of the forward differences: the square root of the double precision epsilon,
+which balances truncation against round-off."""
 
 
 def fit_least_squares(residual: Callable[[np.ndarray], np.ndarray], guess: np.ndarray
-                        ) -> tuple[np.ndarray, float]:
+                      ) -> tuple[np.ndarray, float]:
     """x minimising the sum of squares of ``residual(x)`` (m >= n values of n unknowns), and
     max |residual(x)|.
 
-    Levenberg-Marquardt with a forward-difference Jacobian and
-    linear algebra written out in a fixed order of plain float operations.  Not scipy's
-    ``least_squares``: its QR and SVD run in OpenBLAS/LAPACK kernels chosen for the CPU at run
-    time, which changed the fitted posture's last bits from one CPU model to the next, and so
-    every trial's (docs/reproducibility.md).  The damping is divided by 3 after a step that
-    lowers the sum of squares and multiplied by 4 after one that does not (then the step is
-    not taken); the iteration stops when no damping down to the round-off level of the normal
-    matrix lowers it any more, or after :data:`FIT_MAX_ITERATIONS`.
+    Levenberg-Marquardt with a forward-difference Jacobian and linear algebra written out in a
+    fixed order of plain float operations.  Not scipy's ``least_squares``: its QR and SVD run
+    in OpenBLAS/LAPACK kernels chosen for the CPU at run time, which changed the fitted
+    posture's last bits from one CPU model to the next, and so every trial's
+    (docs/reproducibility.md).  The damping (relative to the normal matrix's
+    largest diagonal entry) is divided by 3 after a step that lowers the sum of squares and
+    multiplied by 4 after one that does not (then the step is not taken); the iteration stops
+    when no step lowers it any more even with a damping of 1e10, or after
+    :data:`FIT_MAX_ITERATIONS`.
     """
     x = [float(v) for v in guess]
     n = len(x)
@@ -131,7 +135,7 @@ def fit_least_squares(residual: Callable[[np.ndarray], np.ndarray], guess: np.nd
     for _ in range(FIT_MAX_ITERATIONS):
         columns = []
         for j in range(n):
-            step = 1.4901161193847656e-08 * max(1.0, abs(x[j]))
+            step = _DIFFERENCE_STEP * max(1.0, abs(x[j]))
             shifted = list(x)
             shifted[j] += step
             step = shifted[j] - x[j]
