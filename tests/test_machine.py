@@ -125,7 +125,7 @@ def test_platform_key_follows_the_fields_that_change_results():
 
     for fields in ({"numpy": "0.0.1"}, {"numba": "0.0.1"}, {"brake_env": "9.9"},
                    {"isa_level": "x86-64-v1"}, {"libm_fma": not record["libm_fma"]},
-                   {"numba_cpu": "generic"}, {"libc": "glibc 1.0"},
+                   {"numba_cpu": record["numba_cpu"] + "-other"}, {"libc": "glibc 1.0"},
                    {"os": "Darwin " + record["os"].partition(" ")[2]}):
         assert changed(**fields) != key, fields
     # The CPU's name and the kernel release do not enter the arithmetic.
