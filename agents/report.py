@@ -796,10 +796,14 @@ def _machine_provenance(study: dict[str, Any]) -> tuple[str, str | None]:
     labels = "; ".join(machine_label(m) for m in machines)
     if not study.get("mixed_machines"):
         return labels, None
-    count = len({m["platform_key"] for m in machines})
-    # a study reassembled from old chunks alone has one "machine", and it is unknown
-    where = f"computed on {count} machines/software stacks" if count > 1 else \
-        "the machine that computed the chunks is not recorded"
+    known = len({m["platform_key"] for m in machines if m["record"] is not None})
+    unknown = sum(m["n_chunks"] for m in machines if m["record"] is None)
+    parts = [f"computed on {known} machine{'s' if known > 1 else ''}/software "
+             f"stack{'s' if known > 1 else ''}"] if known else []
+    if unknown:
+        parts.append(f"{unknown} chunk{'s' if unknown > 1 else ''} of unknown origin (the "
+                     "machine that computed them is not recorded)")
+    where = " and ".join(parts)
     note = (f"**Mixed machines**: {where}: {labels}; rows from different machines agree within "
             "the documented cross-machine tolerance (docs/reproducibility.md), not bit for "
             "bit.\n")

@@ -24,7 +24,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["X86_64_LEVELS", "isa_level_from_flags", "machine_record", "platform_key"]
+__all__ = ["X86_64_LEVELS", "glibc_feature_names", "isa_level_from_flags", "machine_record",
+           "platform_key"]
 
 _V2 = frozenset({"cx16", "lahf_lm", "popcnt", "sse4_1", "sse4_2", "ssse3"})
 # /proc/cpuinfo names LZCNT "abm"
@@ -86,17 +87,33 @@ def _versions() -> dict[str, str]:
     return versions
 
 
+def glibc_feature_names() -> tuple[str, str]:
+    """How this glibc's ``glibc.cpu.hwcaps`` tunable names FMA and AVX2: ``FMA``, ``AVX2`` from
+    release 2.33 on, ``FMA_Usable``, ``AVX2_Usable`` before (a name it does not know, it
+    ignores)."""
+    library, version = platform.libc_ver()
+    try:
+        release = tuple(int(part) for part in version.split(".")[:2])
+    except ValueError:
+        release = (0, 0)
+    if library == "glibc" and release < (2, 33):
+        return "FMA_Usable", "AVX2_Usable"
+    return "FMA", "AVX2"
+
+
 def _libm_fma(flags: Iterable[str]) -> bool:
     """Whether glibc's math functions run their FMA-compiled variants: the CPU has FMA and AVX2
     and ``GLIBC_TUNABLES`` does not mask either from glibc (``glibc.cpu.hwcaps=-FMA``, the way
-    tests/test_machine_independence.py takes the other path)."""
+    tests/test_machine_independence.py takes the other path; in this glibc's spelling,
+    :func:`glibc_feature_names`)."""
     if not {"fma", "avx2"} <= set(flags):
         return False
+    known = {name.upper() for name in glibc_feature_names()}
     for tunable in os.environ.get("GLIBC_TUNABLES", "").split(":"):
         name, _, value = tunable.partition("=")
         if name == "glibc.cpu.hwcaps":
             masked = {item[1:].upper() for item in value.split(",") if item.startswith("-")}
-            if masked & {"FMA", "AVX2"}:
+            if masked & known:
                 return False
     return True
 
@@ -124,8 +141,9 @@ def _record() -> dict[str, Any]:
         "os": f"{platform.system()} {platform.release()}".strip(),
         # the math library's version: its functions can round differently across releases
         "libc": " ".join(part for part in platform.libc_ver() if part),
-        # the CPU numba's JIT generates machine code for
+        # the CPU numba's JIT generates machine code for, and the features it may use
         "numba_cpu": numba.config.CPU_NAME or llvmlite.binding.get_host_cpu_name(),
+        "numba_cpu_features": numba.config.CPU_FEATURES or "host",
         # Intel SVML vector maths replaces LLVM's when numba finds it
         "numba_svml": bool(numba.config.USING_SVML),
         "versions": _versions(),
@@ -135,8 +153,8 @@ def _record() -> dict[str, Any]:
 def machine_record() -> dict[str, Any]:
     """The machine and software stack of this process, JSON-able (a fresh copy of a record
     computed once per process): ``machine``, ``cpu_model``, ``isa_level``, ``libm_fma``, ``os``,
-    ``libc``, ``numba_cpu``, ``numba_svml`` and ``versions`` (brake_env, python, numpy, scipy,
-    numba, llvmlite, pandas, pyarrow)."""
+    ``libc``, ``numba_cpu``, ``numba_cpu_features``, ``numba_svml`` and ``versions``
+    (brake_env, python, numpy, scipy, numba, llvmlite, pandas, pyarrow)."""
     return copy.deepcopy(_record())
 
 
@@ -148,7 +166,8 @@ def platform_key(record: dict[str, Any]) -> str:
     same ISA level, FMA use and numba target run the same instructions), and the kernel release
     in ``os``, of which only the system name counts (the kernel does none of the arithmetic; the
     system selects the math library where glibc is not used).  So ``machine``, ``isa_level``,
-    ``libm_fma``, the system, ``libc``, ``numba_cpu``, ``numba_svml`` and every version do:
+    ``libm_fma``, the system, ``libc``, ``numba_cpu``, ``numba_cpu_features``, ``numba_svml``
+    and every version do:
     results computed under equal keys are expected to agree bit for bit, under different keys
     only within the cross-machine tolerance.
     """

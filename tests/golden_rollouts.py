@@ -192,8 +192,10 @@ def _compare(now: Any, recorded: Any, tolerance: Tolerance, scales: dict[str, fl
             return
         single = float32 or now.get("dtype") == "float32"
         for key in now:
+            # A vector env's peak time is an array record ({"dtype", "shape", "data"}): its
+            # data keep the peak-time tolerance of the key above them.
             _compare(now[key], recorded[key], tolerance, scales, f"{path}.{key}", single,
-                     key.removeprefix("_").startswith("t_"), found)
+                     peak_time or key.removeprefix("_").startswith("t_"), found)
     elif isinstance(now, list):
         if len(now) != len(recorded):
             found.append(f"{path}: length {len(now)} != {len(recorded)}")
@@ -216,8 +218,9 @@ def _compare(now: Any, recorded: Any, tolerance: Tolerance, scales: dict[str, fl
 
 def main() -> int:
     GOLDEN_PATH.parent.mkdir(parents=True, exist_ok=True)
-    with gzip.open(GOLDEN_PATH, "wt", encoding="utf-8") as f:
-        json.dump(rollouts(), f, separators=(",", ":"))
+    # mtime 0: the same rollouts give the same file bytes.
+    with open(GOLDEN_PATH, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+        f.write(json.dumps(rollouts(), separators=(",", ":")).encode("utf-8"))
     GOLDEN_MACHINE_PATH.write_text(json.dumps(machine_record(), indent=2) + "\n",
                                    encoding="utf-8")
     print(f"wrote {GOLDEN_PATH} ({GOLDEN_PATH.stat().st_size} bytes) and {GOLDEN_MACHINE_PATH}")

@@ -153,6 +153,7 @@ def _largest(record, path: tuple) -> float:
     ("crash_single", 0, -1, "info", "summary", "F_AJ"),
     ("crash_single", 0, -1, "info", "summary", "t_F_AJ"),
     ("crash_vector", 5, "obs", "data", 7),
+    ("crash_vector", 50, "info", "summary", "t_F_AJ", "data", 0),
 ])
 def test_a_value_moved_by_ten_tolerances_fails_the_comparison(path):
     """The comparison can fail: a recorded value moved by 10x what the tolerance allows there

@@ -114,7 +114,8 @@ def test_c_form_equals_the_textbook_form():
 def test_c_form_is_the_exactly_rounded_inverse():
     """The C-form coefficients are Gamma^-1 products rounded once from exact rationals (not a
     LAPACK inverse, whose last bits depend on the CPU's kernels): exactly lower triangular,
-    A_21 = alpha_21 / gamma exactly, and within an ulp of a sympy evaluation."""
+    A_21 = alpha_21 / gamma exactly, and every one equal to sympy's exact value rounded to the
+    nearest double."""
     import sympy
 
     a, d, m, e, c = c_form(ROS34PW2_ALPHA, ROS34PW2_GAMMA_MATRIX, ROS34PW2_B,
@@ -125,10 +126,19 @@ def test_c_form_is_the_exactly_rounded_inverse():
     inverse = exact.inv()
     alpha = sympy.Matrix(4, 4, [sympy.Rational(float(v)) for v in ROS34PW2_ALPHA.ravel()])
     b = sympy.Matrix(1, 4, [sympy.Rational(float(v)) for v in ROS34PW2_B])
-    expected_a = np.array((alpha * inverse).evalf(30).tolist(), dtype=float)
-    expected_m = np.array((b * inverse).evalf(30).tolist(), dtype=float)[0]
-    assert np.array_equal(a, expected_a)
-    assert np.array_equal(m, expected_m)
+    b_hat = sympy.Matrix(1, 4, [sympy.Rational(float(v)) for v in ROS34PW2_B_EMBEDDED])
+
+    def nearest(matrix):
+        return np.array(matrix.evalf(40).tolist(), dtype=float)
+
+    couple = -inverse
+    for i in range(4):
+        couple[i, i] = 0
+    assert np.array_equal(a, nearest(alpha * inverse))
+    assert np.array_equal(d, nearest(couple))
+    assert np.array_equal(m, nearest(b * inverse)[0])
+    assert np.array_equal(e, nearest((b - b_hat) * inverse)[0])
+    assert np.array_equal(c, nearest(alpha * sympy.ones(4, 1))[:, 0])
 
 
 @pytest.mark.parametrize("jacobian", ["exact", "zero", "frozen"])

@@ -95,7 +95,7 @@ def test_record_from_an_arm_cpuinfo_and_without_one(fresh_record, tmp_path):
 def test_record_is_json_able_and_stable():
     record = machine_record()
     assert set(record) == {"machine", "cpu_model", "isa_level", "libm_fma", "os", "libc",
-                           "numba_cpu", "numba_svml", "versions"}
+                           "numba_cpu", "numba_cpu_features", "numba_svml", "versions"}
     assert set(record["versions"]) == {"brake_env", "python", "numpy", "scipy", "numba",
                                        "llvmlite", "pandas", "pyarrow"}
     assert json.loads(json.dumps(record, allow_nan=False)) == record
@@ -135,15 +135,22 @@ def test_platform_key_follows_the_fields_that_change_results():
     assert platform_key(dict(reversed(list(record.items())))) == key
 
 
-@pytest.mark.parametrize(("tunables", "fma"), [
-    ("", True), ("glibc.cpu.hwcaps=-AVX2,-FMA", False), ("glibc.cpu.hwcaps=-FMA", False),
-    ("glibc.malloc.check=0:glibc.cpu.hwcaps=-AVX512F", True),
+@pytest.mark.parametrize(("libc", "tunables", "fma"), [
+    (("glibc", "2.36"), "", True),
+    (("glibc", "2.36"), "glibc.cpu.hwcaps=-AVX2,-FMA", False),
+    (("glibc", "2.36"), "glibc.cpu.hwcaps=-FMA", False),
+    (("glibc", "2.36"), "glibc.malloc.check=0:glibc.cpu.hwcaps=-AVX512F", True),
+    (("glibc", "2.36"), "glibc.cpu.hwcaps=-AVX2_Usable", True),
+    (("glibc", "2.31"), "glibc.cpu.hwcaps=-AVX2_Usable,-FMA_Usable", False),
+    (("glibc", "2.31"), "glibc.cpu.hwcaps=-AVX2,-FMA", True),
 ])
-def test_libm_fma_follows_glibc_tunables(monkeypatch, tunables, fma):
-    """glibc's tunables can mask FMA or AVX2 from its choice of math functions; the record
-    says which variant runs."""
+def test_libm_fma_follows_glibc_tunables(monkeypatch, libc, tunables, fma):
+    """glibc's tunables can mask FMA or AVX2 from its choice of math functions, in the spelling
+    of its release (a name it does not know, it ignores); the record says which variant
+    runs."""
     from brake_env.machine import _libm_fma
 
+    monkeypatch.setattr(machine.platform, "libc_ver", lambda: libc)
     monkeypatch.setenv("GLIBC_TUNABLES", tunables)
     assert _libm_fma({"fma", "avx2", "sse2"}) is fma
     assert _libm_fma({"avx2"}) is False

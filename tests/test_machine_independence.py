@@ -26,6 +26,8 @@ import numpy as np
 import pytest
 from golden_rollouts import CROSS_MACHINE
 
+from brake_env.machine import glibc_feature_names
+
 ROOT = Path(__file__).resolve().parents[1]
 
 OTHER_KERNELS = {
@@ -34,8 +36,9 @@ OTHER_KERNELS = {
     "NUMBA_CPU_NAME": "generic",
 }
 """Switches to the BLAS kernels, numpy loops and JIT target of an SSE3-era x86-64 CPU."""
-OTHER_LIBM = {"GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA"}
-"""Switch to glibc's math functions of a CPU without FMA and AVX2."""
+OTHER_LIBM = {"GLIBC_TUNABLES": "glibc.cpu.hwcaps=" + ",".join(
+    f"-{name}" for name in glibc_feature_names())}
+"""Switch to glibc's math functions of a CPU without FMA and AVX2 (in this glibc's spelling)."""
 
 STIMULATIONS = ((0.2, 0.1, 0.1, 0.6, 0.3, 0.3), (0.9, 0.05, 0.8, 0.1, 0.7, 0.2),
                 (0.5, 0.5, 0.5, 0.5, 0.5, 0.5))

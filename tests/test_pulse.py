@@ -258,7 +258,8 @@ def test_forward_backward_filter_is_scipys_filtfilt(n: int, padlen: int) -> None
 
 def test_half_sine_samples_are_the_c_librarys_sine() -> None:
     """Each sample is math.sin of its phase times the amplitude, whatever numpy's SIMD sine
-    (AVX-512 builds round it differently) would give."""
+    would give (it rounds differently only on AVX-512 machines, so only there can this test
+    tell np.sin from math.sin)."""
     pulse = half_sine_pulse()
     amplitude = math.pi * DEFAULT_DELTA_V / (2.0 * pulse.duration)
     expected = [-amplitude * math.sin(math.pi * t / pulse.duration) for t in pulse.time[:-1]]

@@ -493,3 +493,20 @@ def test_kinematics_figure_draws_the_kinetic_energy_on_a_log_axis():
            for ax in axes]
     assert sum(log) == 2 and len(axes) == len(KINEMATIC_VARIABLES)
     assert [ax.get_xscale() for ax in axes] == ["log" if x else "linear" for x in log]
+
+
+def test_machine_provenance_of_one_machine_and_chunks_of_unknown_origin():
+    """One known machine and chunks from before chunks recorded theirs: the report says so, not
+    "2 machines"."""
+    from agents.report import _machine_provenance
+
+    here = {"platform_key": "abc123abc123", "record": {"cpu_model": "CPU", "versions": {}},
+            "chunks": [[0, 1]], "n_chunks": 2, "n_trials": 20}
+    unknown = {"platform_key": "unknown", "record": None, "chunks": [[2, 4]], "n_chunks": 3,
+               "n_trials": 30}
+    cell, note = _machine_provenance({"machines": [here, unknown], "mixed_machines": True})
+    assert cell == ("**mixed**: computed on 1 machine/software stack and 3 chunks of unknown "
+                    "origin (the machine that computed them is not recorded) (see below)")
+    assert note is not None and "abc123abc123" in note
+    cell, _ = _machine_provenance({"machines": [unknown], "mixed_machines": True})
+    assert cell.startswith("**mixed**: 3 chunks of unknown origin")

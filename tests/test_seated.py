@@ -362,8 +362,22 @@ def test_disk_cache_written_by_another_process_has_the_same_bits(seated, tmp_pat
     env = dict(os.environ, BRAKE_ENV_CACHE=str(tmp_path))
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=600,
                    capture_output=True)
-    stored = np.load(tmp_path / f"seated-{params.hash}-{code_digest()}.npy")
+    from brake_env.machine import machine_record, platform_key
+
+    machine = platform_key(machine_record())
+    stored = np.load(tmp_path / f"seated-{params.hash}-{code_digest()}-{machine}.npy")
     assert stored.tobytes() == y.tobytes()
+
+
+def test_the_disk_cache_is_keyed_by_the_machine(cache_dir, monkeypatch):
+    """A seated state computed on another machine or software stack (a home folder shared by
+    Dask workers on several hosts) is not picked up: the file name carries the platform key."""
+    from brake_env.simulator import seated as seated_module
+
+    here = seated_module._cache_file(ModelParams())
+    other = {**seated_module.machine_record(), "numba_cpu": "another-cpu"}
+    monkeypatch.setattr(seated_module, "machine_record", lambda: other)
+    assert seated_module._cache_file(ModelParams()) != here
 
 
 @pytest.mark.parametrize("cabin", [{}, {"seat_bight": (-0.80, 0.27), "toepan_angle_deg": 45.0}])
@@ -403,3 +417,10 @@ def test_least_squares_fit_of_a_known_problem():
                                  np.array([-1.2, 1.0]))
     np.testing.assert_allclose(x, [1.0, 1.0], rtol=0, atol=1e-12)
     assert worst < 1e-12
+
+
+def test_least_squares_fit_names_a_non_finite_start():
+    from brake_env.simulator.seated import fit_least_squares
+
+    with pytest.raises(ValueError, match="not all finite"):
+        fit_least_squares(lambda x: np.array([x[0], math.nan]), np.array([1.0]))

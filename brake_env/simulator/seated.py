@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from brake_env.machine import machine_record, platform_key
 from brake_env.model.body import N_COORDS, N_SEGMENTS, kinematics, point_world
 from brake_env.model.cabin import (
     FLOORPAN,
@@ -97,7 +98,11 @@ def initial_posture(params: ModelParams, model: CompiledModel | None = None) -> 
 
     guess = np.deg2rad(np.asarray(params.protocol.initial_posture_deg, dtype=np.float64))
     guess[:2] = params.protocol.initial_hip
-    q, worst = fit_least_squares(residual, guess)
+    try:
+        q, worst = fit_least_squares(residual, guess)
+    except ValueError as exc:
+        raise ValueError(f"cannot fit the body into the cabin geometry: {exc}; check "
+                         "params.cabin and params.protocol.initial_posture_deg") from None
     if not worst <= 1e-6:
         raise ValueError("cannot fit the body into the cabin geometry: the seat, floorpan and "
                          f"toepan landmarks leave residuals up to {worst:.3g} m; check "
@@ -131,6 +136,9 @@ def fit_least_squares(residual: Callable[[np.ndarray], np.ndarray], guess: np.nd
     n = len(x)
     r = [float(v) for v in residual(np.array(x))]
     cost = math.fsum(v * v for v in r)
+    if not math.isfinite(cost):
+        raise ValueError(f"fit_least_squares: the residuals at the starting point {x} are not "
+                         f"all finite: {r}")
     damping = 1e-3
     for _ in range(FIT_MAX_ITERATIONS):
         columns = []
@@ -159,11 +167,11 @@ def fit_least_squares(residual: Callable[[np.ndarray], np.ndarray], guess: np.nd
                     damping = max(damping / 3.0, 1e-15)
                     break
             if damping >= 1e10:
-                return np.array(x), max(abs(v) for v in r)
+                return np.array(x), float(np.max(np.abs(r)))
             damping *= 4.0
         if cost == 0.0:
             break
-    return np.array(x), max(abs(v) for v in r)
+    return np.array(x), float(np.max(np.abs(r)))
 
 
 def _gauss_solve(a: list[list[float]], b: list[float]) -> list[float] | None:
@@ -246,7 +254,10 @@ def _cache_file(params: ModelParams) -> Path | None:
     if folder == "":
         return None
     root = Path(folder) if folder else Path.home() / ".cache" / "brake_env"
-    return root / f"seated-{params.hash}-{code_digest()}.npy"
+    # Keyed by the machine and software stack too: a home folder shared by several hosts (Dask
+    # workers) must not hand one machine's seated state to another (docs/reproducibility.md).
+    machine = platform_key(machine_record())
+    return root / f"seated-{params.hash}-{code_digest()}-{machine}.npy"
 
 
 def seated_state(params: ModelParams | None = None) -> np.ndarray:
