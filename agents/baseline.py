@@ -646,6 +646,7 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
     n, seed, chunk_size = identity["n"], identity["seed"], identity["chunk_size"]
     stimulations = draw_stimulations(n, seed)
     mode = "local" if scheduler is None else "dask"
+    here = machine_record()
 
     # Which chunks are already done (intact and belonging to this study), and where were they
     # computed (None: unknown)?
@@ -677,7 +678,7 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
         "started_utc": _now(), "mode": mode, "workers": workers, "wall_time_s": 0.0,
         "simulation_time_s": 0.0, "chunks_computed": 0, "trials_simulated": 0,
         "chunks_reused": reused, "chunks_recomputed": recomputed, "finished": False,
-        "machine_key": platform_key(machine_record()),
+        "machine_key": platform_key(here),
     }
     runs.append(run_entry)
 
@@ -707,7 +708,7 @@ def _run(out: Path, identity: dict[str, Any], fingerprint: str, n_chunks: int,
                 t0 = time.perf_counter()
                 frame = simulate_trials(stimulations[start:stop], params, pulse, workers=workers,
                                         crash="accepted")
-                record(k, frame, time.perf_counter() - t0, machine_record())
+                record(k, frame, time.perf_counter() - t0, here)
                 bar.update(stop - start)
         elif todo:
             _run_dask(scheduler, todo, stimulations, n, chunk_size, params, pulse, fingerprint,

@@ -64,15 +64,11 @@ def fingerprint() -> dict[str, Any]:
             "trials": trials}
 
 
-def _subprocess_env(switches: dict[str, str], numba_cache: Path) -> dict[str, str]:
-    env = {**os.environ, **switches, "NUMBA_CACHE_DIR": str(numba_cache), "BRAKE_ENV_CACHE": ""}
-    return env
-
-
 def _run(command: list[str], switches: dict[str, str], numba_cache: Path
          ) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(command, cwd=ROOT, env=_subprocess_env(switches, numba_cache),
-                          capture_output=True, text=True, timeout=1200, check=False)
+    env = {**os.environ, **switches, "NUMBA_CACHE_DIR": str(numba_cache), "BRAKE_ENV_CACHE": ""}
+    return subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=1200, check=False)
 
 
 def _fingerprint_with(switches: dict[str, str], numba_cache: Path) -> dict[str, Any]:
