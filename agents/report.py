@@ -13,8 +13,10 @@
     DIR/tables/peak_times.csv     when the peaks occur after impact
     DIR/tables/fidelity.csv       the fidelity checks (SPEC section 10), one block per check
                                   (column ``section``); the same numbers in DIR/fidelity.json
+    DIR/tables/plausibility.csv   the plausibility rules (agents.plausibility), one per row
     DIR/risk_map_fit.json         our fitted risk map (brake_env.risk.RiskMap.to_dict())
-    DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality
+    DIR/figures/*.png             peaks against BF/HD/KA, risk maps, fit quality, and the
+                                  five most extreme crashes (extreme_trial_<trial>.png)
 
 The provenance table names the machine and software stack that computed the trials (CPU
 model, ISA level, C library, numba and numpy; ``study.json``'s ``machines``), and a study
@@ -78,6 +80,7 @@ __all__ = [
     "peak_time_table",
     "pre_impact_table",
     "rebound_table",
+    "share_within",
     "write_report",
 ]
 
@@ -484,6 +487,13 @@ def rebound_table(trials: pd.DataFrame,
     return pd.DataFrame(rows)
 
 
+def share_within(values: np.ndarray, low: float, high: float) -> tuple[int, float]:
+    """Count and share of ``values`` in [``low``, ``high``], ends included (share NaN when there
+    are none): the measure of the kinematic checks and of the plausibility rules."""
+    ok = (values >= low) & (values <= high)
+    return int(ok.sum()), float(ok.mean()) if len(values) else np.nan
+
+
 def kinematic_check_table(trials: pd.DataFrame) -> pd.DataFrame:
     """The kinematic checks over the crashed, stable trials: the fraction inside each check's
     range and whether at least 95 % are ("not recorded": ``recorded`` False, no numbers)."""
@@ -499,10 +509,9 @@ def kinematic_check_table(trials: pd.DataFrame) -> pd.DataFrame:
                                "required_fraction": PASS_FRACTION}
         if var.column in data:
             v = _finite(data[var.column]) * var.scale
-            ok = (v >= lo) & (v <= hi)
-            row.update(n=len(v), count=int(ok.sum()),
-                       fraction=float(ok.mean()) if len(v) else np.nan,
-                       passed=bool(ok.mean() >= PASS_FRACTION) if len(v) else None)
+            count, fraction = share_within(v, lo, hi)
+            row.update(n=len(v), count=count, fraction=fraction,
+                       passed=bool(fraction >= PASS_FRACTION) if len(v) else None)
         rows.append(row)
     cols = ["variable", "description", "unit", "target", "low", "high", "recorded", "n",
             "count", "fraction", "required_fraction", "passed"]
@@ -693,6 +702,14 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
         peaks_vs_predictors_figure,
         risk_map_figure,
     )
+    from agents.plausibility import (
+        draw_extreme_trials,
+        extreme_trials,
+        plausibility_markdown,
+        plausibility_table,
+        study_params,
+    )
+    from brake_env.model.pulse import CrashPulse
 
     root = Path(study_dir)
     if not root.is_dir():
@@ -730,9 +747,11 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
     times = peak_time_table(trials, pulse_duration, window)
     coverage = domain_coverage(trials)
     fidelity = fidelity_tables(trials, pulse_duration, window)
+    params = study_params(study)
+    plausibility = plausibility_table(trials, params, pulse_duration)
     csv = {"acceptance": acceptance, "pre_impact": pre, "peak_forces": peaks,
            "coefficients": coefs, "injury": injury, "peak_times": times,
-           "fidelity": fidelity_csv(fidelity)}
+           "fidelity": fidelity_csv(fidelity), "plausibility": plausibility}
     for name, frame in csv.items():
         frame.to_csv(tables_dir / f"{name}.csv", index=False, float_format="%.10g")
     (root / "fidelity.json").write_text(json.dumps(
@@ -775,9 +794,20 @@ def write_report(study_dir: str | os.PathLike[str]) -> Path:
                         "the accepted trials): green, the range of the kinematic check; orange "
                         "hatched, the literature range (restraints.md); dashed, the median."))
 
+    extremes = extreme_trials(trials, params, pulse_duration)
+    drawn, not_drawn = None, ""
+    if params is None:
+        not_drawn = "this version cannot read the parameters in study.json"
+    elif "pulse_samples" not in study:
+        not_drawn = "study.json does not record the pulse's samples"
+    else:
+        drawn = draw_extreme_trials(trials, extremes, params,
+                                    CrashPulse.from_dict(study["pulse_samples"]), figures_dir)
+    plausible = plausibility_markdown(plausibility, drawn, not_drawn)
+
     text = _markdown(root, study, trials, acceptance, pre, peaks, coefs, injury, times,
                      coverage, ours, fit_error, figures, window, fidelity, pulse_duration,
-                     recorded_pulse is not None)
+                     recorded_pulse is not None, plausible)
     path = root / "report.md"
     path.write_text(text, encoding="utf-8")
     return path
@@ -815,7 +845,7 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
               injury: pd.DataFrame, times: pd.DataFrame, coverage: dict[str, float],
               ours: RiskMap | None, fit_error: str | None, figures: list[tuple[str, str]],
               window: float | None, fidelity: dict[str, pd.DataFrame], pulse_duration: float,
-              pulse_recorded: bool) -> str:
+              pulse_recorded: bool, plausibility: list[str]) -> str:
     t = study.get("timing", {})
     v = study.get("versions", {})
     pulse = study.get("pulse", {})
@@ -941,7 +971,8 @@ def _markdown(root: Path, study: dict[str, Any], trials: pd.DataFrame, acceptanc
     out.append(" ".join(notes) + "\n")
 
     out.extend(_fidelity_markdown(fidelity, pulse_duration, pulse_recorded,
-                                  any(name == "kinematics.png" for name, _ in figures)))
+                                  any(name == "kinematics.png" for name, _ in figures),
+                                  plausibility))
 
     out.append("## Figures\n")
     for name, caption in figures:
@@ -967,8 +998,10 @@ def _scaled(value: Any, scale: float, digits: int = 3) -> str:
 
 
 def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
-                       pulse_recorded: bool, has_figure: bool) -> list[str]:
-    """The Fidelity section (SPEC.md section 10; restraints.md sections 2 and 6)."""
+                       pulse_recorded: bool, has_figure: bool,
+                       plausibility: list[str] | None = None) -> list[str]:
+    """The Fidelity section (SPEC.md section 10; restraints.md sections 2 and 6), with the
+    ``plausibility`` subsection's lines after the crash kinematics."""
     out = ["## Fidelity\n",
            "What the model must reproduce (SPEC.md section 10) and the literature ranges of the "
            "crash kinematics (reference/restraints.md sections 2 and 6), beside this study. "
@@ -1110,6 +1143,7 @@ def _fidelity_markdown(tables: dict[str, pd.DataFrame], pulse_duration: float,
                    "their columns): re-run it with the current model to fill this part.\n")
     elif has_figure:
         out.append("Distributions: [figures/kinematics.png](figures/kinematics.png).\n")
+    out.extend(plausibility or [])
 
     decided = [(name, bool(p)) for name, p in verdicts
                if p is not None and not (isinstance(p, float) and math.isnan(p))]

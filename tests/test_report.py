@@ -40,7 +40,7 @@ N = 150
 FIGURES = ("peaks_vs_predictors.png", "risk_map_F_RF.png", "risk_map_F_CF.png",
            "risk_map_F_AJ.png", "fit_quality.png", "kinematics.png")
 TABLES = ("acceptance.csv", "pre_impact.csv", "peak_forces.csv", "coefficients.csv",
-          "injury.csv", "peak_times.csv", "fidelity.csv")
+          "injury.csv", "peak_times.csv", "fidelity.csv", "plausibility.csv")
 
 
 @pytest.fixture(scope="module")
@@ -157,6 +157,43 @@ def test_report_names_the_machine(reported):
                  f"numpy {here['versions']['numpy']}", "3 chunks (150 trials)"):
         assert part in row, part
     assert "mixed" not in text.lower()
+
+
+def test_plausibility_section_in_report(reported):
+    """The Plausibility table in the kinematics part of the Fidelity section, its numbers those
+    of trials.parquet, and the five most extreme crashes drawn, re-simulated exactly."""
+    from agents.plausibility import PLAUSIBILITY_RULES
+
+    study, trials = reported
+    text = (study / "report.md").read_text()
+    section = text[text.index("### Plausibility"):text.index("**Fidelity summary**")]
+    assert text.index("### Crash kinematics") < text.index("### Plausibility")
+    assert "| rule | limit | required share | measured share | worst | verdict |" in section
+    for rule in PLAUSIBILITY_RULES:
+        assert f"| {rule.rule} |" in section, rule.key
+    assert "**Plausibility summary**" in section and "not recorded" not in section
+    table = pd.read_csv(study / "tables" / "plausibility.csv").set_index("rule")
+    assert list(table.index) == [r.key for r in PLAUSIBILITY_RULES]
+    crashed = trials[trials["crashed"] & ~trials["unstable"]]
+    seat = crashed["seat_force"]
+    assert table.loc["seat_force_95", "share"] == pytest.approx(float((seat <= 15000).mean()))
+    assert table.loc["seat_force_all", "worst"] == pytest.approx(seat.max() / 1e3)
+    assert table.loc["seat_force_all", "worst_trial"] == crashed.loc[seat.idxmax(), "trial"]
+    depth = json.loads((study / "study.json").read_text())["params"]["contacts"][
+        "foot_material_depth"]
+    assert table.loc["foot_penetration", "high"] == pytest.approx(1e3 * depth)
+    assert table.loc["foot_penetration", "share"] == pytest.approx(
+        float((crashed["foot_penetration"] <= depth).mean()))
+    drawn = re.findall(r"^- \[trial (\d+)\]\(figures/(extreme_trial_\d+\.png)\): (.+)$",
+                       section, re.MULTILINE)
+    assert len(drawn) == 5 and len({trial for trial, _, _ in drawn}) == 5
+    assert drawn[0][0] == str(table.loc["seat_force_95", "worst_trial"])
+    assert drawn[0][2].startswith("largest seat force")
+    assert "re-simulation differs" not in section   # the same model: the same peaks
+    for _, name, _ in drawn:
+        image = imread(study / "figures" / name)
+        assert image.shape[0] > 400 and np.unique(image[..., :3].reshape(-1, 3),
+                                                  axis=0).shape[0] > 50, name
 
 
 def test_report_of_a_mixed_study(reported, tmp_path):
