@@ -21,7 +21,7 @@ from brake_env.simulator.trial import TrialRecord, TrialResult, simulate_trial, 
 
 __version__ = "0.1.0"
 
-# BrakePosture-v0 and BrakeCrash-v0, by entry-point strings: gymnasium imports the environment
+# BrakePosture and BrakeCrash (v0, v1), by entry-point strings: gymnasium imports the environment
 # modules (and their rendering) only when an environment is made.
 register_envs()
 

@@ -1,13 +1,17 @@
 """Fixed-seed rollouts of both environments (single and vector), canonicalised for exact
 comparison: the record that a refactor must reproduce, and that another machine must reproduce
-within :data:`CROSS_MACHINE` (docs/reproducibility.md).
+within :data:`CROSS_MACHINE` (docs/reproducibility.md).  Each environment version has its own
+record (:data:`GOLDEN_PATHS`), made with its ids (``BrakeCrash-v0``, ``BrakeCrash-v1``, ...).
 
-``python tests/golden_rollouts.py`` rewrites ``tests/data/golden_rollouts.json.gz`` and the record
-of the machine that wrote it (``golden_rollouts.machine.json``; on that machine and software stack
-the rollouts must match bit for bit); do that only when a change is *meant* to alter the
-environments' numbers, and say so in the commit.  ``tests/data/golden_rollouts_ros2.json.gz`` is
-never rewritten: the record of brake-env 0.1's integrator, which ``method="ros2"`` must keep
-reproducing.
+``python tests/golden_rollouts.py [VERSION ...]`` rewrites the records of the versions named
+(default: the current version, ``v1``, whose numbers follow the model's defaults) and the
+record of the machine that wrote each (:data:`GOLDEN_MACHINE_PATHS`; on that machine and
+software stack the rollouts must match bit for bit); do that only when a change is *meant* to
+alter those environments' numbers, and say so in the commit.  A version other than the current
+one must keep its numbers (Gymnasium's versioning convention): its record is rewritten only by
+naming it, for a change of last bits within :data:`CROSS_MACHINE`.
+``tests/data/golden_rollouts_ros2.json.gz`` is never rewritten: the record of brake-env 0.1's
+integrator, which ``method="ros2"`` must keep reproducing on v0.
 """
 
 from __future__ import annotations
@@ -26,14 +30,17 @@ import numpy as np
 
 import brake_env  # noqa: F401  (registers the environments)
 from brake_env.machine import machine_record
-from brake_env.params import ModelParams
+from brake_env.presets import CURRENT_VERSION, VERSIONS
 
-GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts.json.gz"
-GOLDEN_MACHINE_PATH = Path(__file__).parent / "data" / "golden_rollouts.machine.json"
-"""The :func:`brake_env.machine.machine_record` of the machine and software stack that wrote
-:data:`GOLDEN_PATH`."""
-ROS2_GOLDEN_PATH = Path(__file__).parent / "data" / "golden_rollouts_ros2.json.gz"
-"""The same rollouts recorded with brake-env 0.1's ROS2 integrator (before ROS34PW2 became the
+DATA = Path(__file__).parent / "data"
+GOLDEN_PATHS = {"v0": DATA / "golden_rollouts.json.gz", "v1": DATA / "golden_rollouts_v1.json.gz"}
+"""Environment version -> its record of :func:`rollouts`."""
+GOLDEN_MACHINE_PATHS = {"v0": DATA / "golden_rollouts.machine.json",
+                        "v1": DATA / "golden_rollouts_v1.machine.json"}
+"""Environment version -> the :func:`brake_env.machine.machine_record` of the machine and
+software stack that wrote its record (the versions' records may come from different machines)."""
+ROS2_GOLDEN_PATH = DATA / "golden_rollouts_ros2.json.gz"
+"""The v0 rollouts recorded with brake-env 0.1's ROS2 integrator (before ROS34PW2 became the
 default), reproduced by :data:`ROS2_INTEGRATOR`."""
 ROS2_INTEGRATOR = {"method": "ros2", "max_step": 2e-3, "max_step_crash": 2e-4}
 ROS2_RECORD_PHYSICS: dict[str, dict[str, Any]] = {
@@ -45,9 +52,9 @@ ROS2_RECORD_PHYSICS: dict[str, dict[str, Any]] = {
     "muscles": {"ankle_reference_deg": 86.9},
     "belts": {"damping_onset_force": 0.0},
 }
-"""The physics defaults when that record was made, which the defaults have left since (the
+"""The physics defaults when that record was made, which v0's defaults have left since (the
 calibrated cabin of round 4 with the seated fit, the belt damping's onset): the ROS2 record is
-reproduced on its own physics."""
+reproduced on its own physics, these values on top of v0's defaults."""
 
 
 def canonical(value: Any) -> Any:
@@ -106,23 +113,24 @@ def _vector(env_id: str, num_envs: int, seed: int, n_steps: int, kwargs: dict[st
     return steps
 
 
-def rollouts(integrator: dict[str, Any] | None = None,
+def rollouts(version: str = "v0", integrator: dict[str, Any] | None = None,
              physics: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
-    """Every recorded rollout, canonicalised (``integrator``: overrides of the default
-    ``params.integrator``; ``physics``: overrides of other parameter groups)."""
+    """Every recorded rollout of the ids of ``version``, canonicalised (``integrator``:
+    overrides of the version's ``params.integrator``; ``physics``: overrides of other parameter
+    groups; both on top of the version's defaults)."""
     overrides = {**(physics or {}), **({"integrator": integrator} if integrator else {})}
-    extra = {"params": ModelParams().replace(**overrides)} if overrides else {}
+    extra = {"params": overrides} if overrides else {}
     crash_fast = {"time_to_impact_range": (0.2, 0.4), **extra}
+    posture, crash = f"BrakePosture-{version}", f"BrakeCrash-{version}"
     return canonical({
-        "posture_single": _single("BrakePosture-v0", 0, 3, extra),
-        "posture_random_context": _single("BrakePosture-v0", 10, 2,
-                                          {"randomize_context": True, **extra}),
-        "posture_vector": _vector("BrakePosture-v0", 3, 20, 3, extra),
-        "crash_single": _single("BrakeCrash-v0", 0, 2, crash_fast),
-        "crash_random_context": _single("BrakeCrash-v0", 30, 1,
+        "posture_single": _single(posture, 0, 3, extra),
+        "posture_random_context": _single(posture, 10, 2, {"randomize_context": True, **extra}),
+        "posture_vector": _vector(posture, 3, 20, 3, extra),
+        "crash_single": _single(crash, 0, 2, crash_fast),
+        "crash_random_context": _single(crash, 30, 1,
                                         {**crash_fast, "randomize_context": True,
                                          "neural_delay": 0.025}),
-        "crash_vector": _vector("BrakeCrash-v0", 3, 40, 60, crash_fast),
+        "crash_vector": _vector(crash, 3, 40, 60, crash_fast),
     })
 
 
@@ -216,16 +224,25 @@ def _compare(now: Any, recorded: Any, tolerance: Tolerance, scales: dict[str, fl
         found.append(f"{path}: {now!r} != {recorded!r}")
 
 
-def main() -> int:
-    GOLDEN_PATH.parent.mkdir(parents=True, exist_ok=True)
-    # mtime 0: the same rollouts give the same file bytes.
-    with open(GOLDEN_PATH, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
-        f.write(json.dumps(rollouts(), separators=(",", ":")).encode("utf-8"))
-    GOLDEN_MACHINE_PATH.write_text(json.dumps(machine_record(), indent=2) + "\n",
-                                   encoding="utf-8")
-    print(f"wrote {GOLDEN_PATH} ({GOLDEN_PATH.stat().st_size} bytes) and {GOLDEN_MACHINE_PATH}")
+def main(versions: list[str]) -> int:
+    """Record the rollouts of ``versions`` (empty: the current version)."""
+    versions = versions or [CURRENT_VERSION]
+    unknown = [v for v in versions if v not in VERSIONS]
+    if unknown:
+        print(f"unknown version(s) {unknown}; the versions are {', '.join(VERSIONS)}",
+              file=sys.stderr)
+        return 2
+    DATA.mkdir(parents=True, exist_ok=True)
+    for version in versions:
+        path, machine_path = GOLDEN_PATHS[version], GOLDEN_MACHINE_PATHS[version]
+        # mtime 0: the same rollouts give the same file bytes.
+        with open(path, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+            f.write(json.dumps(rollouts(version), separators=(",", ":")).encode("utf-8"))
+        machine_path.write_text(json.dumps(machine_record(), indent=2) + "\n",
+                                encoding="utf-8")
+        print(f"wrote {path} ({path.stat().st_size} bytes) and {machine_path}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -697,4 +697,4 @@ def test_constructor_arguments_are_validated():
     with pytest.raises(ValueError, match="render_mode"):
         BrakePostureEnv(render_mode="ansi")
     with pytest.raises(TypeError, match="ModelParams"):
-        BrakePostureEnv(params={"body": {}})
+        BrakePostureEnv(params=[("body", {})])

@@ -1,6 +1,7 @@
 """The environments reproduce the recorded fixed-seed rollouts (observations, rewards,
 terminations and every info entry): within :data:`~golden_rollouts.CROSS_MACHINE` on any
-machine, and bit for bit on the machine and software stack that recorded them."""
+machine, and bit for bit on the machine and software stack that recorded them.  Each version's
+ids reproduce their version's record (v0's numbers never change)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ import numpy as np
 import pytest
 from golden_rollouts import (
     CROSS_MACHINE,
-    GOLDEN_MACHINE_PATH,
-    GOLDEN_PATH,
+    GOLDEN_MACHINE_PATHS,
+    GOLDEN_PATHS,
     ROS2_GOLDEN_PATH,
     ROS2_INTEGRATOR,
     ROS2_RECORD,
@@ -25,6 +26,7 @@ from golden_rollouts import (
 )
 
 from brake_env.machine import machine_record, platform_key
+from brake_env.presets import VERSIONS
 
 
 def _first_difference(a, b, path="") -> str | None:
@@ -72,7 +74,7 @@ def _without_added_outputs(value):
 def test_added_outputs_are_in_the_rollouts():
     """:func:`_without_added_outputs` removes something: the new outputs are really there, so the
     comparison with an older record below is not vacuous about them."""
-    now = json.loads(json.dumps(rollouts()))
+    now = json.loads(_now("v0"))
     first = now["crash_single"][0][0]["info"]
     assert "peak_knee_panel_depth" in first
     assert "peak_knee_panel_depth" not in _without_added_outputs(first)
@@ -85,37 +87,45 @@ def test_added_outputs_are_in_the_rollouts():
 
 
 @functools.cache
-def _golden() -> str:
-    with gzip.open(GOLDEN_PATH, "rt", encoding="utf-8") as f:
+def _golden(version: str) -> str:
+    with gzip.open(GOLDEN_PATHS[version], "rt", encoding="utf-8") as f:
         return f.read()
 
 
 @functools.cache
-def _now() -> str:
-    return json.dumps(rollouts())
+def _now(version: str) -> str:
+    return json.dumps(rollouts(version))
 
 
 def _report(found: list[str]) -> str:
     return "\n".join(found[:10]) + (f"\n... {len(found) - 10} more" if len(found) > 10 else "")
 
 
-def test_rollouts_match_the_recorded_golden_file_within_the_cross_machine_tolerance():
-    found = differences(json.loads(_now()), json.loads(_golden()), CROSS_MACHINE)
+def test_every_version_has_a_golden_file():
+    assert sorted(GOLDEN_PATHS) == sorted(GOLDEN_MACHINE_PATHS) == sorted(VERSIONS)
+    assert all(path.is_file() for path in GOLDEN_PATHS.values())
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_rollouts_match_the_recorded_golden_file_within_the_cross_machine_tolerance(version):
+    """The ids of ``version`` (``BrakeCrash-v0``, ...) reproduce that version's record."""
+    found = differences(json.loads(_now(version)), json.loads(_golden(version)), CROSS_MACHINE)
     assert not found, _report(found)
 
 
-def test_rollouts_match_the_golden_file_bitwise_on_the_machine_that_recorded_it():
+@pytest.mark.parametrize("version", VERSIONS)
+def test_rollouts_match_the_golden_file_bitwise_on_the_machine_that_recorded_it(version):
     """On the machine and software stack that wrote the record (the same CPU model too: no
     other CPU is assumed to give the same last bits), nothing may move at all: a refactor that
     changes a last bit is caught here, where the cross-machine tolerance would let it pass."""
-    recorded = json.loads(GOLDEN_MACHINE_PATH.read_text(encoding="utf-8"))
+    recorded = json.loads(GOLDEN_MACHINE_PATHS[version].read_text(encoding="utf-8"))
     here = machine_record()
     if (platform_key(here), here["cpu_model"]) != (platform_key(recorded),
                                                      recorded["cpu_model"]):
         changed = sorted(k for k in recorded if recorded[k] != here.get(k))
         pytest.skip(f"recorded on another machine or software stack (differs in {changed}): "
                     "compared within the cross-machine tolerance only")
-    now, golden = json.loads(_now()), json.loads(_golden())
+    now, golden = json.loads(_now(version)), json.loads(_golden(version))
     assert _first_difference(now, golden) is None, _first_difference(now, golden)
 
 
@@ -158,7 +168,7 @@ def _largest(record, path: tuple) -> float:
 def test_a_value_moved_by_ten_tolerances_fails_the_comparison(path):
     """The comparison can fail: a recorded value moved by 10x what the tolerance allows there
     is reported, by its path; moved by half of it, it is not."""
-    golden = json.loads(_golden())
+    golden = json.loads(_golden("v0"))
     found = differences(_move(golden, path, 10.0), golden, CROSS_MACHINE)
     assert len(found) == 1 and found[0].startswith(f".{path[0]}[{path[1]}]"), found
     assert not differences(_move(golden, path, 0.5), golden, CROSS_MACHINE)
@@ -180,11 +190,11 @@ def test_ros2_integrator_reproduces_the_rollouts_recorded_with_it():
     within the integrator's accuracy: every episode summary value within 0.1 %, peak times
     within 0.5 ms.
     The record predates :data:`ADDED_OUTPUTS`, which are left out of the comparison, and the
-    physics defaults of today, so it is run on the physics of its time
+    physics defaults of v0 today, so it is run with the v0 ids on the physics of its time
     (:data:`ROS2_RECORD_PHYSICS`)."""
     with gzip.open(ROS2_GOLDEN_PATH, "rt", encoding="utf-8") as f:
         golden = json.load(f)
-    now = _without_added_outputs(json.loads(json.dumps(rollouts(ROS2_INTEGRATOR,
+    now = _without_added_outputs(json.loads(json.dumps(rollouts("v0", ROS2_INTEGRATOR,
                                                                 ROS2_RECORD_PHYSICS))))
     fixed_now, fixed_golden = now.pop(SWITCH_FIXED), golden.pop(SWITCH_FIXED)
     found = differences(now, golden, ROS2_RECORD)

@@ -7,9 +7,11 @@ The ids are registered by :mod:`brake_env.registration` (``import brake_env`` is
 - ``BrakeCrash-v0`` (:class:`~brake_env.envs.crash.BrakeCrashEnv`): closed-loop control at
   100 Hz from braking onset through the crash.
 
-Both have native vector versions (``gym.make_vec(ID, num_envs=N,
-vectorization_mode="vector_entry_point")``, :mod:`brake_env.envs.vector`) and a
-stable-baselines3 adapter (:class:`brake_env.envs.sb3.BrakeSB3VecEnv`, imported lazily).
+Each has the versions v0 and v1 (``BrakeCrash-v1``, ...), which differ in their model
+defaults only (:mod:`brake_env.presets`).  Both have native vector versions
+(``gym.make_vec(ID, num_envs=N, vectorization_mode="vector_entry_point")``,
+:mod:`brake_env.envs.vector`) and a stable-baselines3 adapter
+(:class:`brake_env.envs.sb3.BrakeSB3VecEnv`, imported lazily).
 """
 
 from __future__ import annotations

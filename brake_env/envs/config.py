@@ -161,7 +161,8 @@ class _EnvConfig:
         unknown = sorted(set(options) - known)
         if unknown:
             raise ValueError(f"{cls.ENV_ID} has no option(s) {unknown}; the options are "
-                             f"{sorted(known)} (plus params, pulse, render_mode, num_threads)")
+                             f"{sorted(known)} (plus params, pulse, render_mode, num_threads, "
+                             "version)")
         return dataclasses.replace(base, **options) if options else base
 
     def to_dict(self) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -36,6 +37,7 @@ from brake_env.envs.summary import episode_summary
 from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import COORDINATE_NAMES, MAX_NUM_ENVS, MUSCLE_NAMES, ModelParams, whole_number
+from brake_env.presets import CURRENT_VERSION, version_params
 from brake_env.simulator.derivative import D_ACCEL, D_BF, D_HAT_HEIGHT, D_HD, N_MUSCLES, evaluate
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES
 from brake_env.simulator.protocol import crash_end_time, pre_impact_variables
@@ -515,7 +517,8 @@ class BrakeCrashEnv(gym.Env):
 
     | Parameter | Type | Default | Description |
     | --- | --- | --- | --- |
-    | `params` | ModelParams | SPEC.md | Model parameter record |
+    | `params` | ModelParams or dict | the version's | Model parameters (see below) |
+    | `version` | str | the id's | Parameter preset: `"v0"` or `"v1"` (see below) |
     | `pulse` | CrashPulse | half sine | Crash pulse (61.5 km/h, 100 ms by default) |
     | `control_frequency` | float | `100` | Control steps per second (Hz) |
     | `neural_delay` | float | `0.03` | Action-to-muscle delay (s), any value >= 0 |
@@ -537,6 +540,12 @@ class BrakeCrashEnv(gym.Env):
     | `render_mode` | str | `None` | `"human"`, `"rgb_array"`, `"rgb_array_list"` |
     | `render_crash_substeps` | int | `10` | Frames per crash step (slow motion) |
     | `num_threads` | int | 1 | Threads of the batch kernel (bitwise no effect) |
+
+    `version` is set by the id (`-v0`: `"v0"`, `-v1`: `"v1"`; the class alone: `"v1"`), and
+    names the model defaults of `brake_env.presets.version_defaults`.  `params` as a dict of
+    groups, `params={"contacts": {"friction": 0.8}}`, changes those values of the version's
+    defaults and keeps every other (`brake_env.presets.version_params`); a `ModelParams` is taken
+    as it is, whatever the version.
 
     ## Rendering
     `"rgb_array"` draws the cabin, the stick figure, the belts (thickness ~ tension) and force
@@ -565,19 +574,26 @@ class BrakeCrashEnv(gym.Env):
       in their last bits only, within the cross-machine tolerance (docs/reproducibility.md), when
       the starting posture, the integrator's coefficients and the kinetic energy stopped
       depending on the CPU's BLAS and LAPACK kernels; no physics changed.
+    * v1: the crash-fidelity physics of issue 24 (progressive seat law, foot law that
+      stiffens beyond its source data, pedal contact under the ball of the foot,
+      recalibrated cabin); v0 keeps brake-env's defaults of parameter hash
+      e4639343ee9465c2 (preset `v0`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}
 
-    def __init__(self, params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 render_mode: str | None = None, num_threads: int | None = 1,
-                 config: CrashConfig | None = None, **options: Any):
+    def __init__(self, params: ModelParams | Mapping[str, Any] | None = None,
+                 pulse: CrashPulse | None = None, render_mode: str | None = None,
+                 num_threads: int | None = 1, config: CrashConfig | None = None,
+                 version: str = CURRENT_VERSION, **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
+        self.version = version
         self.config = CrashConfig.from_options(config, **options)
-        self.core = CrashCore(1, params, pulse, self.config, num_threads,
+        self.core = CrashCore(1, version_params(version, params), pulse, self.config,
+                              num_threads,
                               record=render_mode == "rgb_array_list")
         self.observation_space = self.core.observation_space
         self.action_space = self.core.action_space
@@ -586,7 +602,7 @@ class BrakeCrashEnv(gym.Env):
         self._rows = np.zeros(1, dtype=np.int64)
         self._stim = np.zeros((1, N_MUSCLES))
         self._frames = FrameRecorder(self.params, human=render_mode == "human",
-                                     title="BrakeCrash-v0")
+                                     title=f"BrakeCrash-{version}")
         self._needs_reset = True
 
     @property

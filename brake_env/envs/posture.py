@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -29,6 +30,7 @@ from brake_env.envs.summary import episode_summary
 from brake_env.model.body import N_COORDS
 from brake_env.model.pulse import DEFAULT_DELTA_V, DEFAULT_PULSE_DURATION, CrashPulse
 from brake_env.params import MAX_NUM_ENVS, ModelParams, whole_number
+from brake_env.presets import CURRENT_VERSION, version_params
 from brake_env.simulator.batch import CRASH_ALWAYS, allocate_trials, trial_rows
 from brake_env.simulator.derivative import N_MUSCLES, evaluate
 from brake_env.simulator.integrator import N_PEAKS, PEAK_NAMES, STATUS_MESSAGES, STATUS_OK
@@ -258,7 +260,8 @@ class BrakePostureEnv(gym.Env):
 
     | Parameter | Type | Default | Description |
     | --- | --- | --- | --- |
-    | `params` | ModelParams | SPEC.md | Model parameter record |
+    | `params` | ModelParams or dict | the version's | Model parameters (see below) |
+    | `version` | str | the id's | Parameter preset: `"v0"` or `"v1"` (see below) |
     | `pulse` | CrashPulse | half sine | Crash pulse of the constant context |
     | `target_pedal_force` | float | `400` | $F^*$ (N) |
     | `randomize_context` | bool | `False` | Draw target and half-sine pulse per episode |
@@ -272,6 +275,12 @@ class BrakePostureEnv(gym.Env):
     | `unstable_penalty` | float | `100` | Penalty of a failed integration |
     | `raw_stimulation` | bool | `False` | Action box [0, 1] instead of [-1, 1] |
     | `render_mode` | str | `None` | `"human"` or `"rgb_array"` |
+
+    `version` is set by the id (`-v0`: `"v0"`, `-v1`: `"v1"`; the class alone: `"v1"`), and
+    names the model defaults of `brake_env.presets.version_defaults`.  `params` as a dict of
+    groups, `params={"contacts": {"friction": 0.8}}`, changes those values of the version's
+    defaults and keeps every other (`brake_env.presets.version_params`); a `ModelParams` is taken
+    as it is, whatever the version.
 
     ## Rendering
     `"rgb_array"`: the cabin, the stick figure, the belts and the force arrows at impact (after
@@ -294,26 +303,33 @@ class BrakePostureEnv(gym.Env):
       in their last bits only, within the cross-machine tolerance (docs/reproducibility.md), when
       the starting posture, the integrator's coefficients and the kinetic energy stopped
       depending on the CPU's BLAS and LAPACK kernels; no physics changed.
+    * v1: the crash-fidelity physics of issue 24 (progressive seat law, foot law that
+      stiffens beyond its source data, pedal contact under the ball of the foot,
+      recalibrated cabin); v0 keeps brake-env's defaults of parameter hash
+      e4639343ee9465c2 (preset `v0`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
 
-    def __init__(self, params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 render_mode: str | None = None, num_threads: int | None = 1,
-                 config: PostureConfig | None = None, **options: Any):
+    def __init__(self, params: ModelParams | Mapping[str, Any] | None = None,
+                 pulse: CrashPulse | None = None, render_mode: str | None = None,
+                 num_threads: int | None = 1, config: PostureConfig | None = None,
+                 version: str = CURRENT_VERSION, **options: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
+        self.version = version
         self.config = PostureConfig.from_options(config, **options)
-        self.core = PostureCore(1, params, pulse, self.config, num_threads)
+        self.core = PostureCore(1, version_params(version, params), pulse, self.config,
+                                num_threads)
         self.observation_space = self.core.observation_space
         self.action_space = self.core.action_space
         self.observation_names = OBSERVATION_NAMES
         self._rows = np.zeros(1, dtype=np.int64)
         self._stim = np.zeros((1, N_MUSCLES))
         self._frames = FrameRecorder(self.params, human=render_mode == "human",
-                                     title="BrakePosture-v0")
+                                     title=f"BrakePosture-{version}")
         self._stepped = False
         self._needs_reset = True
 

@@ -1,8 +1,8 @@
 """Native vector environments: all sub-environments step in one compiled, GIL-free call.
 
 ``gym.make_vec("BrakeCrash-v0", num_envs=N, vectorization_mode="vector_entry_point")`` (and
-``BrakePosture-v0``) return these.  Sub-environment i is bitwise identical to a single
-environment reset with seed ``seed + i`` (or ``seed[i]``) and given the same actions.
+``BrakePosture-v0``, and the ``-v1`` ids) return these.  Sub-environment i is bitwise identical
+to a single environment reset with seed ``seed + i`` (or ``seed[i]``) and given the same actions.
 
 Autoreset follows :class:`gymnasium.vector.AutoresetMode` (``autoreset_mode=`` argument):
 ``NEXT_STEP`` (default, as ``SyncVectorEnv``: the step after a sub-environment ended resets it,
@@ -15,6 +15,7 @@ boolean mask ``info["_" + key]``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from brake_env.envs.rewards import CRASH_TERMS
 from brake_env.envs.scenario import options_dict
 from brake_env.model.pulse import CrashPulse
 from brake_env.params import ModelParams
+from brake_env.presets import CURRENT_VERSION, version_params
 
 
 def _mode(value: Any) -> AutoresetMode:
@@ -50,8 +52,9 @@ class _NativeVectorEnv(VectorEnv):
     core: Any
 
     def _init_spaces(self, num_envs: int, autoreset_mode: Any, render_mode: str | None,
-                     render_fps: float) -> None:
+                     render_fps: float, version: str) -> None:
         self.num_envs = num_envs
+        self.version = version
         self.autoreset_mode = _mode(autoreset_mode)
         self.metadata = {"render_modes": ["rgb_array"], "render_fps": render_fps,
                          "autoreset_mode": self.autoreset_mode}
@@ -69,7 +72,8 @@ class _NativeVectorEnv(VectorEnv):
         self._never_reset = np.ones(num_envs, dtype=np.bool_)
         self._all = np.arange(num_envs, dtype=np.int64)
         self._frames = FrameRecorder(self.core.scenario.params, human=False,
-                                     title=type(self).__name__.replace("VectorEnv", "-v0"))
+                                     title=type(self).__name__.replace("VectorEnv",
+                                                                       f"-{version}"))
 
     @property
     def np_random_generators(self) -> list[np.random.Generator | None]:
@@ -207,19 +211,22 @@ def _masked(info: dict[str, Any], key: str, values: np.ndarray, mask: np.ndarray
 
 
 class BrakeCrashVectorEnv(_NativeVectorEnv):
-    """N BrakeCrash-v0 environments stepped by one compiled call over the CPU cores.
+    """N BrakeCrash environments (of one version) stepped by one compiled call over the CPU cores.
 
-    Accepts every argument of :class:`~brake_env.envs.crash.BrakeCrashEnv` plus ``num_envs``,
-    ``autoreset_mode`` and ``num_threads`` (default: all cores; the results do not depend on it).
+    Accepts every argument of :class:`~brake_env.envs.crash.BrakeCrashEnv` (``version`` and
+    ``params`` included, with the same meaning) plus ``num_envs``, ``autoreset_mode`` and
+    ``num_threads`` (default: all cores; the results do not depend on it).
     """
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, num_threads: int | None = None,
-                 params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 config: CrashConfig | None = None, **options: Any):
+                 params: ModelParams | Mapping[str, Any] | None = None,
+                 pulse: CrashPulse | None = None, config: CrashConfig | None = None,
+                 version: str = CURRENT_VERSION, **options: Any):
         self.config = CrashConfig.from_options(config, **options)
-        self.core = CrashCore(num_envs, params, pulse, self.config, num_threads)
-        self._init_spaces(self.core.n, autoreset_mode, render_mode, 25)
+        self.core = CrashCore(num_envs, version_params(version, params), pulse, self.config,
+                              num_threads)
+        self._init_spaces(self.core.n, autoreset_mode, render_mode, 25, version)
         self.dt = self.core.dt
 
     def _after_reset(self, rows: np.ndarray) -> None:
@@ -278,20 +285,23 @@ class BrakeCrashVectorEnv(_NativeVectorEnv):
 
 
 class BrakePostureVectorEnv(_NativeVectorEnv):
-    """N BrakePosture-v0 environments: the trials of a step run in one compiled call over the
-    CPU cores.
+    """N BrakePosture environments (of one version): the trials of a step run in one compiled
+    call over the CPU cores.
 
-    Accepts every argument of :class:`~brake_env.envs.posture.BrakePostureEnv` plus
-    ``num_envs``, ``autoreset_mode`` and ``num_threads``.
+    Accepts every argument of :class:`~brake_env.envs.posture.BrakePostureEnv` (``version`` and
+    ``params`` included, with the same meaning) plus ``num_envs``, ``autoreset_mode`` and
+    ``num_threads``.
     """
 
     def __init__(self, num_envs: int = 1, autoreset_mode: Any = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, num_threads: int | None = None,
-                 params: ModelParams | None = None, pulse: CrashPulse | None = None,
-                 config: PostureConfig | None = None, **options: Any):
+                 params: ModelParams | Mapping[str, Any] | None = None,
+                 pulse: CrashPulse | None = None, config: PostureConfig | None = None,
+                 version: str = CURRENT_VERSION, **options: Any):
         self.config = PostureConfig.from_options(config, **options)
-        self.core = PostureCore(num_envs, params, pulse, self.config, num_threads)
-        self._init_spaces(self.core.n, autoreset_mode, render_mode, 1)
+        self.core = PostureCore(num_envs, version_params(version, params), pulse, self.config,
+                                num_threads)
+        self._init_spaces(self.core.n, autoreset_mode, render_mode, 1, version)
         self._stepped = np.zeros(self.core.n, dtype=np.bool_)
 
     def _after_reset(self, rows: np.ndarray) -> None:
