@@ -1,14 +1,18 @@
-"""Calibration of the parameters the publication does not give, against its braking facts only
+"""Calibration of the parameters the publication does not give, against its braking facts
 (SPEC section 10): Table 2 (mean and SD of the accepted trials' pedal force, hip, knee and ankle
-angles and heel distance) and the braking Achilles tendon force range 0.8-3 kN.
+angles and heel distance) and the braking Achilles tendon force range 0.8-3 kN; with
+``crash=True`` also against the crash results the publication released as calibration targets
+(``reference/hardin2004_calibration_targets.md``, :data:`CRASH_TARGETS`): the acceptance
+counts, the Table 3 mean peak forces, peaks within 60 ms and the share of crashes that
+dorsiflex beyond 45 deg.
 
 Free parameters (:data:`FREE_PARAMETERS`, each with bounds): the seat position (the bight's
 fore-aft and height), the seat pan and seat back angles, the back-contact depth of the L5/T4
 points, the ankle reference of the muscle-length table and the friction regularisation
 velocity; optionally (:data:`TOEPAN_ANGLE`, calibration round 4) the toepan angle, which SPEC
 section 5 sets to 45 deg without a source.  Published values (Table 1, the contact laws, seat
-stiffness and damping, friction 1.0, the belts) stay.  Only the braking phase is simulated: the
-crash is never looked at.
+stiffness and damping, friction 1.0, the belts) stay.  Without ``crash`` only the braking phase is
+simulated: the crash is never looked at.
 
 The objective uses common random numbers (the same stimulation sets for every candidate) and is
 minimised with CMA-ES (the maintained ``cma`` package); :func:`sensitivity` gives central finite
@@ -42,6 +46,27 @@ TABLE2 = {
 
 ACHILLES_RANGE = (800.0, 3000.0)
 """Braking Achilles tendon force from the lowest to the highest activation (N), publication."""
+
+CRASH_TARGETS = {
+    "accepted_fraction": (0.365, 0.05),
+    "pedal_and_heel_fraction": (0.421, 0.05),
+    "F_RF_mean": (476.0, 0.15),
+    "F_CF_mean": (2934.0, 0.15),
+    "F_AJ_mean": (4425.0, 0.15),
+}
+"""Released crash targets: (value, tolerance) of the accepted fraction (3,647 of 10,000) and
+of the fraction that passes the pedal-force and heel-distance criteria (4,209), tolerance in
+fraction points; and of the Table 3 mean peak forces over the accepted trials (N), tolerance
+relative (the issue's 15 %)."""
+
+PEAK_WITHIN_S = 0.060
+"""The publication's peaks "occurred within 60 ms of the vehicle impact"."""
+MIN_PEAK_WITHIN_SHARE = 0.80
+"""Share of crashes whose F_CF and F_AJ peak within :data:`PEAK_WITHIN_S` (issue 24)."""
+DORSIFLEXION_LIMIT_DEG = 45.0
+DORSIFLEXION_SHARE = (0.05, 0.20)
+"""Share of crashes dorsiflexing beyond :data:`DORSIFLEXION_LIMIT_DEG` (the publication:
+roughly 10 %; issue 24 asks for 5-20 %)."""
 
 MIN_ACCEPTED_FRACTION = 0.3
 """Below this accepted fraction a candidate is penalised (the statistics become noise)."""
@@ -160,6 +185,27 @@ def braking_statistics(trials: pd.DataFrame, max_kinetic_energy: float | None = 
     return out
 
 
+def crash_statistics(trials: pd.DataFrame) -> dict[str, float]:
+    """The released crash targets' statistics of a ``crash="accepted"`` frame: the fraction
+    passing the pedal-force and heel-distance criteria, the mean peak F_RF, F_CF and F_AJ over
+    the accepted, crashed trials (N), the share of them whose F_CF and F_AJ each peak within
+    60 ms, and the share dorsiflexing beyond 45 deg."""
+    passed = ~(trials["rejected_pedal_force"].to_numpy(dtype=bool)
+               | trials["rejected_heel_distance"].to_numpy(dtype=bool))
+    crashed = trials[trials["accepted"].to_numpy(dtype=bool)
+                     & trials["crashed"].to_numpy(dtype=bool)]
+    out = {"pedal_and_heel_fraction": float(passed.mean()) if len(trials) else math.nan}
+    for force in ("F_RF", "F_CF", "F_AJ"):
+        out[f"{force}_mean"] = float(crashed[force].mean()) if len(crashed) else math.nan
+    for force in ("F_CF", "F_AJ"):
+        out[f"{force}_within_60ms"] = (float((crashed[f"t_{force}"] <= PEAK_WITHIN_S).mean())
+                                       if len(crashed) else math.nan)
+    out["dorsiflexion_share"] = (float((crashed["peak_dorsiflexion"]
+                                        > DORSIFLEXION_LIMIT_DEG).mean())
+                                 if len(crashed) else math.nan)
+    return out
+
+
 def thighs_on_seat_pan(params: ModelParams) -> tuple[int, int]:
     """(right, left) number of thigh elements that press on the seat pan in the settled relaxed
     posture (``seated_state``), from the element table and the seat pan's contact law."""
@@ -200,21 +246,49 @@ def objective_terms(stats: dict[str, float]) -> dict[str, float]:
     low, high = ACHILLES_RANGE
     terms["achilles_low"] = (max(0.0, stats["achilles_force_p02"] - low) / low) ** 2
     terms["achilles_high"] = (max(0.0, high - stats["achilles_force_p98"]) / high) ** 2
-    short = max(0.0, MIN_ACCEPTED_FRACTION - stats["accepted_fraction"])
-    terms["acceptance"] = (short / MIN_ACCEPTED_FRACTION * 10.0) ** 2
+    if "F_CF_mean" in stats:
+        terms.update(_crash_terms(stats))
+    else:
+        short = max(0.0, MIN_ACCEPTED_FRACTION - stats["accepted_fraction"])
+        terms["acceptance"] = (short / MIN_ACCEPTED_FRACTION * 10.0) ** 2
     return {k: (v if math.isfinite(v) else 1e3) for k, v in terms.items()}
+
+
+def _crash_terms(stats: dict[str, float]) -> dict[str, float]:
+    """Misfits of :data:`CRASH_TARGETS` (1 = off by the tolerance), of the peak timing (1 = a
+    share 0.1 short of :data:`MIN_PEAK_WITHIN_SHARE`) and of the dorsiflexion share (1 = 0.05
+    outside :data:`DORSIFLEXION_SHARE`)."""
+    terms = {}
+    for name in ("accepted_fraction", "pedal_and_heel_fraction"):
+        target, tolerance = CRASH_TARGETS[name]
+        terms[name] = ((stats[name] - target) / tolerance) ** 2
+    for name in ("F_RF_mean", "F_CF_mean", "F_AJ_mean"):
+        target, tolerance = CRASH_TARGETS[name]
+        terms[name] = ((stats[name] / target - 1.0) / tolerance) ** 2
+    for force in ("F_CF", "F_AJ"):
+        short = max(0.0, MIN_PEAK_WITHIN_SHARE - stats[f"{force}_within_60ms"])
+        terms[f"{force}_within_60ms"] = (short / 0.1) ** 2
+    low, high = DORSIFLEXION_SHARE
+    share = stats["dorsiflexion_share"]
+    terms["dorsiflexion_share"] = (max(0.0, low - share, share - high) / 0.05) ** 2
+    return terms
 
 
 def evaluate(values: Sequence[float], stimulations: np.ndarray, base: ModelParams | None = None,
              free: Sequence[FreeParameter] = FREE_PARAMETERS, workers: int | None = None,
-             max_kinetic_energy: float | None = None) -> tuple[float, dict[str, float]]:
-    """(objective, statistics) of one candidate: braking trials only, on ``stimulations``."""
+             max_kinetic_energy: float | None = None, crash: bool = False
+             ) -> tuple[float, dict[str, float]]:
+    """(objective, statistics) of one candidate on ``stimulations``: braking trials only, or
+    with ``crash`` also the crash of every accepted trial and the crash targets."""
     try:
         params = params_for(values, base, free)
-        trials = simulate_trials(stimulations, params=params, crash="none", workers=workers)
+        trials = simulate_trials(stimulations, params=params,
+                                 crash="accepted" if crash else "none", workers=workers)
     except (ValueError, RuntimeError) as exc:
         return 1e4, {"error": str(exc)}
     stats = braking_statistics(trials, max_kinetic_energy)
+    if crash:
+        stats.update(crash_statistics(trials))
     terms = objective_terms(stats)
     return float(sum(terms.values())), {**stats, **{f"misfit_{k}": v for k, v in terms.items()}}
 
@@ -233,10 +307,13 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
               start: Sequence[float] | None = None,
               free: Sequence[FreeParameter] = FREE_PARAMETERS,
               workers: int | None = None,
-              max_kinetic_energy: float | None = None) -> dict[str, Any]:
+              max_kinetic_energy: float | None = None, crash: bool = False,
+              base: ModelParams | None = None) -> dict[str, Any]:
     """Run CMA-ES (bounds scaled to [0, 1]) and write ``history.csv`` (one row per evaluation,
     appended as it runs) and ``result.json`` (best values, statistics, settings, run time).
-    ``max_kinetic_energy``: as in :func:`braking_statistics`.
+    ``max_kinetic_energy``: as in :func:`braking_statistics`; ``crash``: as in
+    :func:`evaluate`; ``base``: the record the free parameters are set in (default: the
+    defaults), recorded in the settings by its hash.
 
     Resumable: evaluations already in ``history.csv`` for the same settings are replayed into
     the optimiser instead of being simulated again."""
@@ -252,6 +329,10 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
                 "start": list(start) if start is not None else [p.default for p in free]}
     if max_kinetic_energy is not None:
         settings["max_kinetic_energy"] = max_kinetic_energy
+    if crash:
+        settings["crash"] = True
+    if base is not None:
+        settings["base_params_hash"] = base.hash
     history_path = out / "history.csv"
     done: dict[tuple[float, ...], float] = {}
     settings_path = out / "settings.json"
@@ -281,8 +362,9 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
             if key in done:
                 score, stats = done[key], {}
             else:
-                score, stats = evaluate(values, stimulations, free=free, workers=workers,
-                                        max_kinetic_energy=max_kinetic_energy)
+                score, stats = evaluate(values, stimulations, base=base, free=free,
+                                        workers=workers, max_kinetic_energy=max_kinetic_energy,
+                                        crash=crash)
                 row = {p.name: float(v) for p, v in zip(free, values, strict=True)}
                 row.update({"objective": score, **{k: v for k, v in stats.items()
                                                     if isinstance(v, float)}})
@@ -295,8 +377,9 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
         es.tell(candidates, scores)
     best_values = best[1]
     if not best[2]:
-        _, best_stats = evaluate(best_values, stimulations, free=free, workers=workers,
-                                 max_kinetic_energy=max_kinetic_energy)
+        _, best_stats = evaluate(best_values, stimulations, base=base, free=free,
+                                 workers=workers, max_kinetic_energy=max_kinetic_energy,
+                                 crash=crash)
     else:
         best_stats = best[2]
     result = {"objective": best[0],
@@ -309,8 +392,8 @@ def calibrate(out_dir: str | Path, n_trials: int = 400, seed: int = 0, max_evalu
 
 def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
                 relative_step: float = 0.05, free: Sequence[FreeParameter] = FREE_PARAMETERS,
-                workers: int | None = None, max_kinetic_energy: float | None = None
-                ) -> pd.DataFrame:
+                workers: int | None = None, max_kinetic_energy: float | None = None,
+                crash: bool = False, base: ModelParams | None = None) -> pd.DataFrame:
     """Central finite differences of every braking statistic with respect to every free
     parameter, at ``values`` (step: ``relative_step`` of each parameter's range), with common
     random numbers.  Rows: parameters; columns: d(statistic)/d(parameter) in their units."""
@@ -322,16 +405,17 @@ def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
         down = up.copy()
         up[k] = min(up[k] + h, p.high)
         down[k] = max(down[k] - h, p.low)
-        _, s_up = evaluate(up, stimulations, free=free, workers=workers,
-                           max_kinetic_energy=max_kinetic_energy)
-        _, s_down = evaluate(down, stimulations, free=free, workers=workers,
-                             max_kinetic_energy=max_kinetic_energy)
+        _, s_up = evaluate(up, stimulations, base=base, free=free, workers=workers,
+                           max_kinetic_energy=max_kinetic_energy, crash=crash)
+        _, s_down = evaluate(down, stimulations, base=base, free=free, workers=workers,
+                             max_kinetic_energy=max_kinetic_energy, crash=crash)
         rows[p.name] = {name: (s_up[name] - s_down[name]) / (up[k] - down[k])
                         for name in s_up if name in s_down and not name.startswith("misfit")
                         and isinstance(s_up[name], float)}
     return pd.DataFrame(rows).T
 
 
-__all__ = ["ACHILLES_RANGE", "FREE_PARAMETERS", "TABLE2", "TOEPAN_ANGLE", "FreeParameter",
-           "braking_statistics", "calibrate", "evaluate", "free_parameters_named",
+__all__ = ["ACHILLES_RANGE", "CRASH_TARGETS", "FREE_PARAMETERS", "TABLE2", "TOEPAN_ANGLE",
+           "FreeParameter", "braking_statistics", "calibrate", "crash_statistics", "evaluate",
+           "free_parameters_named",
            "objective_terms", "params_for", "sensitivity"]

@@ -207,6 +207,28 @@ class ContactParams:
     foot_c: float = 376.8
     foot_d: float = 0.4456
     foot_e: float = 0.3896
+    foot_law_range: float = 0.010
+    """[issue 24] Penetration (m) up to which the published foot law holds alone:
+    the deformation range of its source data, a shod heel struck in vivo (Aerts & De Clercq
+    1993; heel pads deform about 10 mm at running loads, Aerts et al. 1995, and 11.3 mm at most
+    in an in-vivo drop test, Kinoshita et al. 1993: crash_contacts_and_pulses.md section 2.1).
+    Beyond it the progressive term of :func:`brake_env.model.contacts.progressive_force` adds
+    the stiffening of a heel pad and sole that bottom out."""
+    foot_material_depth: float = 0.020
+    """[issue 24] Compressible depth (m) under a foot element: a heel pad of
+    about 16 mm in vivo (median, dual fluoroscopy) on a thin driving shoe's sole of about 4 mm;
+    the usable heel depth is 10-20 mm, 7-14 mm at the ball (crash_contacts_and_pulses.md
+    sections 2.1-2.2).  The progressive term reaches its full stiffness here, and an element
+    deeper than this compresses bone (the plausibility check)."""
+    foot_bottomed_stiffness: float = 0.0
+    """[issue 24; off (0) until its calibrated defaults land, 1e6 the sourced value] Added
+    stiffness (N/m per element) of a bottomed heel pad and
+    sole, reached at ``foot_material_depth``: above about 2 kN a foot region acts nearly rigid,
+    at least 2e6 N/m (crash_contacts_and_pulses.md section 2.2), which the 2-4 elements of a
+    toe or heel contact give.  0 = the published law at every depth (``hardin2004``)."""
+    foot_bottoming_damping: float = 1.0
+    """[issue 24] Hunt-Crossley damping (s/m) of the foot's progressive term:
+    0.5-1.5 s/m gives the heel pad's 30-60 % loss (crash_contacts_and_pulses.md section 2.3)."""
     thigh_count: int = 30
     thigh_extent: float = 0.85
     """Thigh elements run from the hip to this fraction of the thigh length."""
@@ -237,23 +259,42 @@ class ContactParams:
     which the cushion bottoms out: the publication sized both cushions for "a total seat
     deformation of 2 cm under full body weight".  Up to it the published linear law holds."""
     seat_bottoming_ratio: float = 1000.0
-    """[default added, SPEC section 10] Stiffness of a bottomed cushion (beyond the travel) as a
-    multiple of the published cushion stiffness; its damping follows the publication's
-    critical-damping rule (times the square root of the ratio).  0 = the publication's linear
-    seat, through which a thigh sinks 70-140 mm in a crash."""
+    """[default added, SPEC section 10; to be replaced by ``seat_densified_ratio``] Stiffness
+    of a bottomed cushion (beyond the travel) as a multiple of the published cushion
+    stiffness, a plate that builds up over 3 mm after the travel; its damping follows the
+    publication's critical-damping rule (times the square root of the ratio).  1000 puts
+    20 kN (median) and up to 376 kN on the body in a crash (issue 24).  0 = none."""
+    seat_material_depth: float = 0.095
+    """[issue 24] Compressible depth (m) under a seat element: 80 mm of cushion
+    foam under the hip (Wang, Xing & Huang 2019 recommend more than 80 mm) and the 10-25 mm of
+    buttock tissue left to compress under a crash load (Makhsous et al. 2011, Sonenblum et al.
+    2020), crash_contacts_and_pulses.md sections 1.1-1.2.  Beyond the cushion travel the
+    progressive term (the foam densifying, the tissue in series) rises to its full stiffness
+    here; deeper, the occupant's bone loads the pan (the plausibility check)."""
+    seat_densified_ratio: float = 0.0
+    """[issue 24; off (0) until its calibrated defaults land] Added stiffness of a seat element
+    at ``seat_material_depth`` as a multiple of its cushion stiffness.  30 (the sourced value)
+    gives a thigh element 20 kN/m, so the 20-30 thigh elements that carry a crash load give
+    390-590 kN/m (crash_contacts_and_pulses.md section 1.1: 10-30 kN/m on the foam's plateau,
+    then a rise to 200-500 kN/m, the pan or frame; the published cushion's 39 kN/m over all 60
+    elements is the plateau).  0 = no progressive term (``hardin2004``; v0 has the plate of
+    ``seat_bottoming_ratio`` instead)."""
+    seat_densification_damping: float = 1.0
+    """[issue 24] Hunt-Crossley damping (s/m) of the seat's progressive term: a
+    50-90 % loss at 0.5-1 m/s, PU foam's 50-80 % hysteresis (crash_contacts_and_pulses.md
+    section 1.1)."""
     seat_front_face_depth: float = 0.04
     """[default added, SPEC section 10] The seat cushion is a block with a front face, not a
     half-plane: a point inside it deeper than this (m) below the seat pan, and nearer to the
     pan's front edge line than to its top, meets the front face (pushed forward along the pan)
     instead of the top.  As a half-plane the top caught a lower back that had slid forward past
     the front edge 0.15 m deep when it came back, and the bottomed cushion threw the body out
-    of the seat with meganewtons.  The depth lies beyond every contact from above in the
-    10,000-set study (38 mm at most: a bottomed cushion stops the thighs within a few mm of
-    ``seat_cushion_travel``), so those are unchanged.  The price is a jump where the two
-    regions meet at this depth: a point that rises inside the face region through it meets
-    the bottomed top at once (up to about 12 kN on a thigh element, 0.36 MN on a back
-    element), still far below the half-plane's catch at 0.15 m.  0 = the publication's line
-    segment (no front face)."""
+    of the seat with meganewtons.  The depth must lie beyond every contact from above: 0.04 m
+    lies beyond the 38 mm that the stiff plate of ``seat_bottoming_ratio`` allows; with the
+    progressive law it must lie beyond ``seat_material_depth`` (0.12 m).  The price is a
+    jump where the two regions meet at this depth: a point that rises inside the face region
+    through it meets the top's law at that depth at once.  0 = the publication's line segment
+    (no front face)."""
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
     """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
     contact that keeps the torso from passing through the thighs (restraints.md section 6)."""
@@ -275,6 +316,12 @@ class ContactParams:
     k e (1 + (e / w)^2) (w = ``brake_env.simulator.derivative.TRUNK_STOP_WIDTH``, 0.02 m), so
     that the compressed abdomen stiffens toward bone-on-bone contact instead of letting any
     force drive the trunk through (restraints.md gives only the linear term)."""
+    pedal_pad: bool = False
+    """[issue 24; off until its calibration] The right foot brakes on a pedal pad
+    (``cabin.pedal_along``, ``cabin.pedal_standoff``, ``cabin.pedal_pad_length``) whose face
+    meets the sole flat, :func:`brake_env.model.contacts.pedal_contact`; the pedal force BF is
+    the pad's force, and the toepan still stops the right foot's elements (the footwell).
+    False: the toepan is the pedal, the publication's literal model (``hardin2004``, v0)."""
     knee_bolster: bool = False
     """[optional, off] Knee-bolster contact: the front of each knee against
     ``cabin.knee_bolster`` (the publication has none; restraints.md section 6)."""
@@ -407,6 +454,20 @@ class CabinParams:
     toepan_length: float = 0.30 * math.sqrt(2.0)
     floorpan_length: float = 0.60
     """Floorpan length rearward of the junction (m)."""
+    pedal_along: float = 0.15
+    """[issue 24; to be calibrated] Where the fully depressed brake pedal's pad sits:
+    its distance (m) up the toepan from the junction.  The pad meets the ball of the foot,
+    about 200 mm along the shoe plane from the heel point (SAE J4004's BOFRP;
+    crash_contacts_and_pulses.md section 3)."""
+    pedal_standoff: float = 0.02
+    """[issue 24; to be calibrated] The fully depressed pad's face in front of the
+    toepan, along its normal (m): the pad's thickness and the carpet ("the brake pedal was
+    fully depressed to the toepan surface": the pedal at the end of its travel, its pad on
+    the toepan)."""
+    pedal_pad_length: float = 0.07
+    """[issue 24] Length of the pad along the sole (m; pads are about 60-80 mm,
+    crash_contacts_and_pulses.md section 3): the pad acts as many forefoot elements' law as
+    its length covers."""
     junction_margin: float = 0.05
     """Where two surfaces meet (the floorpan-toepan corner), each acts this far (m) past the
     shared end point, so a point just beneath the concave corner still meets a surface."""
@@ -432,6 +493,14 @@ class CabinParams:
     def toepan(self) -> tuple[tuple[float, float], tuple[float, float]]:
         a = math.radians(self.toepan_angle_deg)
         return ((0.0, 0.0), (self.toepan_length * math.cos(a), self.toepan_length * math.sin(a)))
+
+    @property
+    def pedal_point(self) -> tuple[float, float]:
+        """The pedal pad's point (m): ``pedal_along`` up the toepan, ``pedal_standoff`` in front
+        of it along its outward normal."""
+        a = math.radians(self.toepan_angle_deg)
+        return (self.pedal_along * math.cos(a) - self.pedal_standoff * math.sin(a),
+                self.pedal_along * math.sin(a) + self.pedal_standoff * math.cos(a))
 
     @property
     def seat_pan(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -594,6 +663,8 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "shoulder_stiffness": 0.0, "shoulder_point": (0.11, 0.30)},
         "contacts": {"trunk_thigh_stiffness": 0.0, "trunk_thigh_damping": 0.0,
                      "trunk_thigh_stop_stiffness": 0.0, "seat_bottoming_ratio": 0.0,
+                     "seat_densified_ratio": 0.0, "foot_bottomed_stiffness": 0.0,
+                     "pedal_pad": False,
                      "seat_front_face_depth": 0.0, "upper_back_height": 0.0},
     },
     "realistic1992": {
@@ -607,7 +678,8 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
   contact, a shoulder-blade back element and seat cushions that bottom out beyond their 2 cm
   travel (SPEC section 10).
 - ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
-  linear seat cushions without bottoming or front face, two back elements (SPEC section 4).
+  linear seat cushions without bottoming or front face, the published foot law at every depth,
+  two back elements (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
   50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
   damping, contact and cushions.
@@ -826,10 +898,18 @@ def _validate(p: ModelParams) -> None:
         raise ValueError(f"contacts.foot_regions hold {per_foot} elements per foot; at most "
                          f"{MAX_REGION_ELEMENTS}")
     for attr in ("upper_back_height", "upper_back_clearance", "seat_cushion_travel",
-                 "seat_bottoming_ratio", "seat_front_face_depth", "trunk_thigh_offset",
+                 "seat_bottoming_ratio", "seat_front_face_depth", "seat_densified_ratio",
+                 "seat_densification_damping", "foot_bottomed_stiffness",
+                 "foot_bottoming_damping", "trunk_thigh_offset",
                  "trunk_thigh_stiffness", "trunk_thigh_damping",
                  "trunk_thigh_stop_depth", "trunk_thigh_stop_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
+    for layer, onset, depth in (("seat", "seat_cushion_travel", "seat_material_depth"),
+                                ("foot", "foot_law_range", "foot_material_depth")):
+        if not 0.0 < getattr(c, onset) < getattr(c, depth):
+            raise ValueError(f"contacts.{depth} ({getattr(c, depth)!r} m) must exceed "
+                             f"contacts.{onset} ({getattr(c, onset)!r} m) > 0: the {layer}'s "
+                             "progressive term runs from one to the other")
     if not 0.0 <= c.trunk_thigh_range[0] < c.trunk_thigh_range[1]:
         raise ValueError("contacts.trunk_thigh_range must be (start, end) with 0 <= start < end, "
                          f"got {c.trunk_thigh_range!r}")
@@ -850,6 +930,11 @@ def _validate(p: ModelParams) -> None:
                  "wheel_rim_stiffness"):
         non_negative(f"contacts.{attr}", getattr(c, attr))
     non_negative("belts.shoulder_load_limit", be.shoulder_load_limit)
+    non_negative("cabin.pedal_standoff", cab.pedal_standoff)
+    positive("cabin.pedal_pad_length", cab.pedal_pad_length)
+    if not 0.0 <= cab.pedal_along <= cab.toepan_length:
+        raise ValueError(f"cabin.pedal_along ({cab.pedal_along!r} m) must lie on the toepan, "
+                         f"0 to cabin.toepan_length ({cab.toepan_length!r} m)")
     for attr in ("seat_pan_length", "seat_back_length", "toepan_length", "floorpan_length"):
         positive(f"cabin.{attr}", getattr(cab, attr))
     for attr, low, high in (("seat_pan_angle_deg", -30.0, 45.0),

@@ -101,6 +101,15 @@ def draw_cabin(ax: Axes, params: ModelParams | None = None, color: Any = SURFACE
             drop = by / row[SURF_NY]
             artists += ax.plot([bx, bx - row[SURF_NX] * drop], [by, 0.0], color=color, lw=3,
                                zorder=1)
+    if params.contacts.pedal_pad:
+        # the pad's face, square to the sole that it meets flat, drawn along the toepan
+        half = 0.5 * params.cabin.pedal_pad_length
+        a = math.radians(params.cabin.toepan_angle_deg)
+        px, py = params.cabin.pedal_point
+        artists += ax.plot([px - half * math.cos(a), px + half * math.cos(a)],
+                           [py - half * math.sin(a), py + half * math.sin(a)], color="0.15",
+                           lw=4, solid_capstyle="butt", zorder=2,
+                           label="brake pedal pad" if label else None)
     belts = params.belts
     xs = [belts.lap_anchor[0], belts.shoulder_anchor[0]]
     ys = [belts.lap_anchor[1], belts.shoulder_anchor[1]]

@@ -24,6 +24,7 @@ from brake_env.simulator.derivative import (
     D_F_AT,
     D_F_CF,
     D_F_RF,
+    D_FOOT_PENETRATION,
     D_JOINT_X,
     D_JOINT_Y,
     D_LAP,
@@ -661,7 +662,7 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
                 chest - chest_at_impact, restraints,
                 diag[:, D_PENETRATION],       # deepest elements, checked by test_seated/contacts
                 diag[:, D_SEAT_PENETRATION], knee_panel_depth_by_hand(state, params),
-                np.hypot(diag[:, D_SEAT_X], diag[:, D_SEAT_Y])])
+                np.hypot(diag[:, D_SEAT_X], diag[:, D_SEAT_Y]), diag[:, D_FOOT_PENETRATION]])
             assert by_hand.shape[1] == n_peaks
             assert np.all(by_hand <= peaks * (1 + 1e-12) + 1e-9), (by_hand.max(0), peaks)
             recorded_max = np.maximum(recorded_max, by_hand.max(0))

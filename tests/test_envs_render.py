@@ -57,7 +57,7 @@ def test_crash_frames_show_the_crash():
 def test_human_mode_works_headless_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = gym.make("BrakeCrash-v0", render_mode="human")
+        env = gym.make("BrakeCrash-v1", render_mode="human")
         env.reset(seed=0)
         env.step(ACTION)
         assert env.render() is None

@@ -51,7 +51,8 @@ def _first_difference(a, b, path="") -> str | None:
     return None if a == b else f"{path}: {a!r} != {b!r}"
 
 
-ADDED_OUTPUTS = ("knee_panel_depth", "hip_seat_height", "kinetic_energy", "seat_force")
+ADDED_OUTPUTS = ("knee_panel_depth", "hip_seat_height", "kinetic_energy", "seat_force",
+                 "foot_penetration", "pedal_lever_arm")
 """Outputs added after a golden file was recorded (a crash peak, a pre-impact variable): new
 info and summary entries, which leave every recorded entry unchanged
 (:func:`_without_added_outputs`)."""

@@ -4,9 +4,11 @@ Every contact element is a point fixed on a segment that acts against some of th
 (:mod:`brake_env.model.cabin`).  Penetration ``p`` (m, >= 0) and its rate ``p_dot`` (m/s, positive
 when compressing) are measured along the surface's outward normal.  Element table columns
 are ``EL_*``; laws: ``LAW_FOOT`` F = a p^b + c p^d sgn(p_dot)|p_dot|^e; ``LAW_LINEAR``
-F = k p + c p_dot (seat cushions: beyond their travel a bottomed cushion adds a stiffer,
-critically damped term, :func:`bottoming_force`; also the optional knee bolster);
-``LAW_AIRBAG`` for the optional steering wheel; all clamped at F >= 0.  Friction on every
+F = k p + c p_dot (seat cushions; also the optional knee bolster); ``LAW_AIRBAG`` for the
+optional steering wheel.  Foot and seat elements add a progressive term beyond the range of
+their published law (:func:`progressive_force`: the heel pad and sole, or the foam and the
+buttock tissue, bottoming out); brake-env 0.x's v0 seat instead adds a stiff plate,
+:func:`bottoming_force`.  The sum is clamped at F >= 0.  Friction on every
 element opposes the slip velocity v_t: F_t = -mu F_n v_t / sqrt(v_t^2 + v0^2).
 """
 
@@ -46,7 +48,11 @@ EL_P4 = 7
 EL_P5 = 8
 EL_SURFACES = 9
 EL_GROUP = 10
-EL_COLUMNS = 11
+EL_PROGRESSIVE_ONSET = 11
+EL_PROGRESSIVE_DEPTH = 12
+EL_PROGRESSIVE_STIFFNESS = 13
+EL_PROGRESSIVE_DAMPING = 14
+EL_COLUMNS = 15
 
 LAW_FOOT = 0
 LAW_LINEAR = 1
@@ -55,6 +61,14 @@ LAW_AIRBAG = 2
 BOTTOMING_WIDTH = 0.003
 """Penetration (m) beyond the cushion travel over which the bottoming stiffness builds up
 (quadratic onset: force and stiffness stay continuous, so the stiff integrator sees no kink)."""
+
+PROGRESSIVE_EXPONENT = 2.0
+"""The progressive term's stiffness rises as the square of the compression beyond its onset
+(its force as the cube, the cubic foot laws of crash_contacts_and_pulses.md section 2.3)."""
+
+FOOT_LAW_ELEMENT = 0
+"""Row of :func:`element_table` whose law the pedal pad uses: the element table starts with
+the right foot's elements, and every foot element has the same law."""
 
 GROUP_OTHER = 0
 GROUP_RIGHT_FOOT = 1
@@ -90,33 +104,37 @@ def element_table(params: ModelParams) -> np.ndarray:
     b = params.body
     rows = []
     foot_surfaces = (1 << FLOORPAN) | (1 << TOEPAN)
+    foot_progressive = (c.foot_law_range, c.foot_material_depth, c.foot_bottomed_stiffness,
+                        c.foot_bottoming_damping)
     for seg, side_group in ((SEG_FOOT_R, GROUP_RIGHT_FOOT), (SEG_FOOT_L, GROUP_LEFT_FOOT)):
         for x, rear in foot_element_positions(params):
             group = GROUP_RIGHT_REARFOOT if rear and side_group == GROUP_RIGHT_FOOT else side_group
             rows.append((seg, x, b.plantar_y, LAW_FOOT, c.foot_a, c.foot_b, c.foot_c, c.foot_d,
-                         c.foot_e, foot_surfaces, group))
+                         c.foot_e, foot_surfaces, group, *foot_progressive))
     thigh_law = (LAW_LINEAR, c.thigh_stiffness, c.thigh_damping,
                  *_bottoming(c, c.thigh_stiffness, c.thigh_damping))
     for seg in (SEG_THIGH_R, SEG_THIGH_L):
         for k in range(c.thigh_count):
             along = -c.thigh_extent * b.thigh.length * k / (c.thigh_count - 1)
-            rows.append((seg, -c.thigh_offset, along, *thigh_law, 1 << SEAT_PAN, GROUP_OTHER))
+            rows.append((seg, -c.thigh_offset, along, *thigh_law, 1 << SEAT_PAN, GROUP_OTHER,
+                         *_seat_progressive(c, c.thigh_stiffness)))
     # The back also meets the seat pan: a trunk that reclines or slides down lies on the seat,
     # it does not pass under it.
     back_law = (LAW_LINEAR, c.back_stiffness, c.back_damping,
                 *_bottoming(c, c.back_stiffness, c.back_damping))
     for x, y in (*c.back_points, *upper_back_points(c)):
-        rows.append((SEG_HAT, x, y, *back_law, (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER))
+        rows.append((SEG_HAT, x, y, *back_law, (1 << SEAT_BACK) | (1 << SEAT_PAN), GROUP_OTHER,
+                     *_seat_progressive(c, c.back_stiffness)))
     if c.knee_bolster:
         # the front of each knee, on the thigh axis just beyond the knee joint
         for seg in (SEG_THIGH_R, SEG_THIGH_L):
             rows.append((seg, 0.0, -(b.thigh.length + c.knee_point_offset), LAW_LINEAR,
                          c.knee_bolster_stiffness, c.knee_bolster_damping, 0.0, 0.0, 0.0,
-                         1 << KNEE_BOLSTER, GROUP_RESTRAINT))
+                         1 << KNEE_BOLSTER, GROUP_RESTRAINT, *NO_PROGRESSIVE))
     if c.steering_wheel:
         rows.append((SEG_HAT, *c.chest_point, LAW_AIRBAG, c.airbag_stiffness, c.airbag_damping,
                      c.airbag_force_limit, c.wheel_rim_depth, c.wheel_rim_stiffness,
-                     1 << STEERING_WHEEL, GROUP_RESTRAINT))
+                     1 << STEERING_WHEEL, GROUP_RESTRAINT, *NO_PROGRESSIVE))
     return np.array(rows, dtype=np.float64)
 
 
@@ -129,6 +147,18 @@ def upper_back_points(c) -> list[tuple[float, float]]:
     (x0, y0), (x1, y1) = c.back_points[0], c.back_points[1]
     x = x0 + (x1 - x0) * (c.upper_back_height - y0) / (y1 - y0)
     return [(x + c.upper_back_clearance, c.upper_back_height)]
+
+
+NO_PROGRESSIVE = (0.0, 0.0, 0.0, 0.0)
+"""Progressive-term columns of an element without one (stiffness 0)."""
+
+
+def _seat_progressive(c, stiffness: float) -> tuple[float, float, float, float]:
+    """(onset, depth (m), end stiffness (N/m), damping (s/m)) of a seat element's progressive
+    term: from the cushion travel, rising to ``seat_densified_ratio`` times the element's
+    cushion stiffness at ``seat_material_depth``."""
+    return (c.seat_cushion_travel, c.seat_material_depth, stiffness * c.seat_densified_ratio,
+            c.seat_densification_damping)
 
 
 def _bottoming(c, stiffness: float, damping: float) -> tuple[float, float, float]:
@@ -155,6 +185,28 @@ def bottoming_force(p, p_dot, travel, stiffness, damping):
 
 
 @inline_kernel
+def progressive_force(p, p_dot, onset, depth, stiffness, damping):
+    """Force (N) and dF/dp_dot (N s/m) that a compressed layer adds at penetration p (m) and
+    rate p_dot (m/s) beyond the range of the element's own law: zero up to ``onset``; from there
+    the added stiffness rises as ((p - onset) / (depth - onset))^n (n =
+    :data:`PROGRESSIVE_EXPONENT`) to ``stiffness`` (N/m) at ``depth``, the material's full
+    compression, and stays at it beyond (bone on the pan or floor); the elastic force E(p) is
+    its integral, continuous with continuous slope.  Hunt-Crossley damping E(p) (1 + h p_dot)
+    (h = ``damping``, s/m): no force jump at the onset, and a loss that grows with the impact
+    speed (foam, heel pad).  Stiffness 0: none."""
+    excess = p - onset
+    if stiffness == 0.0 or excess <= 0.0:
+        return 0.0, 0.0
+    span = depth - onset
+    n = PROGRESSIVE_EXPONENT
+    if excess < span:
+        elastic = stiffness * span / (n + 1.0) * (excess / span) ** (n + 1.0)
+    else:
+        elastic = stiffness * (span / (n + 1.0) + excess - span)
+    return elastic * (1.0 + damping * p_dot), elastic * damping
+
+
+@inline_kernel
 def smooth_power(rate, exponent, v_smooth):
     """sgn(rate) |rate|^exponent, replaced below |rate| < v_smooth by the odd cubic that matches
     its value and slope at v_smooth (keeps the law Lipschitz); returns (value, derivative)."""
@@ -174,7 +226,18 @@ def smooth_power(rate, exponent, v_smooth):
 
 @inline_kernel
 def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
-    """Normal force (N, >= 0) of one element and dF/dp_dot (N s/m) at penetration p > 0 (m).
+    """:func:`law_force` clamped at F >= 0 (a contact only pushes): the normal force (N) of an
+    element without a progressive term and dF/dp_dot (N s/m)."""
+    force, slope = law_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth)
+    if force <= 0.0:
+        return 0.0, 0.0
+    return force, slope
+
+
+@inline_kernel
+def law_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
+    """Force (N, before the clamp at 0) of one element's own law and dF/dp_dot (N s/m) at
+    penetration p > 0 (m).
 
     ``LAW_AIRBAG`` (chest on the steering wheel): p1..p5 = k, c, force limit, rim depth, rim
     stiffness: F = min(k p, limit) + c p_dot + k_rim max(0, p - rim depth): the bag's pressure
@@ -198,8 +261,6 @@ def normal_force(law, p, p_dot, p1, p2, p3, p4, p5, v_smooth):
         extra, extra_slope = bottoming_force(p, p_dot, p3, p4, p5)
         force = p1 * p + p2 * p_dot + extra
         slope = p2 + extra_slope
-    if force <= 0.0:
-        return 0.0, 0.0
     return force, slope
 
 
@@ -258,15 +319,59 @@ def _face_force(p, p_dot, vt, nx, ny, tx, ty, elements, e, friction, v0, v_smoot
     """(fx, fy, fn, c_n, c_t) of element e's law at penetration p (m) and rate p_dot (m/s)
     against a face with outward normal n and tangent t, with friction against the slip
     velocity vt (m/s) along t."""
-    fn, c_n = normal_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],
-                           elements[e, EL_P2], elements[e, EL_P3], elements[e, EL_P4],
-                           elements[e, EL_P5], v_smooth)
-    if fn == 0.0:
+    fn, c_n = law_force(int(elements[e, EL_LAW]), p, p_dot, elements[e, EL_P1],
+                        elements[e, EL_P2], elements[e, EL_P3], elements[e, EL_P4],
+                        elements[e, EL_P5], v_smooth)
+    extra, extra_slope = progressive_force(p, p_dot, elements[e, EL_PROGRESSIVE_ONSET],
+                                           elements[e, EL_PROGRESSIVE_DEPTH],
+                                           elements[e, EL_PROGRESSIVE_STIFFNESS],
+                                           elements[e, EL_PROGRESSIVE_DAMPING])
+    fn += extra
+    c_n += extra_slope
+    if fn <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0
     root = np.sqrt(vt * vt + v0 * v0)
     ft = -friction * fn * vt / root
     c_t = friction * fn * v0 * v0 / (root * root * root)
     return fn * nx + ft * tx, fn * ny + ft * ty, fn, c_n, c_t
+
+
+@inline_kernel
+def pedal_contact(foot_x, foot_y, foot_vx, foot_vy, omega, cos_phi, sin_phi, pedal_x, pedal_y,
+                  heel_x, toe_x, plantar_y, elements, e, scale, friction, v0, v_smooth):
+    """Force of the brake pedal's pad on the right foot's sole (SPEC section 10, issue 24).
+
+    The pad is a point of the vehicle (``pedal_x``, ``pedal_y``, m) against the sole, the
+    foot-frame line y = ``plantar_y`` between ``heel_x`` and ``toe_x``: the reverse of an
+    element against a surface.  Its penetration is the pad's depth above that line and its
+    force acts along the foot's own normal (foot-frame +y), through the pad, at the sole point
+    over it: the pad's face meets the sole flat, as a pad on a pivoting pedal arm and a shoe
+    sole that conforms to it do, so the pedal's force keeps its lever about the ankle when the
+    foot turns (a foot on the toepan plane plantarflexes until the toepan's force passes a few
+    cm from the ankle).  The law is foot element ``e``'s times ``scale``, the number of
+    forefoot elements that the pad's length covers; friction along the sole.  The foot's
+    origin (the ankle) is at (``foot_x``, ``foot_y``) moving at (``foot_vx``, ``foot_vy``),
+    turning at ``omega``.  Returns (fx, fy, fn, c_n, c_t, p, rx, ry): the force on the foot
+    (N), its normal part, the damping coefficients of :func:`surface_contact`, the penetration
+    (m) and the sole point relative to the ankle (m); all zero without contact (the pad beyond
+    the sole's ends, or deeper than the ankle's height above the sole: the foot passed under
+    it)."""
+    dx = pedal_x - foot_x
+    dy = pedal_y - foot_y
+    along = cos_phi * dx + sin_phi * dy
+    p = -sin_phi * dx + cos_phi * dy - plantar_y
+    if p <= 0.0 or p > -plantar_y or along < heel_x or along > toe_x:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    rx = cos_phi * along - sin_phi * plantar_y
+    ry = sin_phi * along + cos_phi * plantar_y
+    vx = foot_vx - omega * ry
+    vy = foot_vy + omega * rx
+    nx = -sin_phi
+    ny = cos_phi
+    fx, fy, fn, c_n, c_t = _face_force(p, -(vx * nx + vy * ny), vx * cos_phi + vy * sin_phi,
+                                       nx, ny, cos_phi, sin_phi, elements, e, friction, v0,
+                                       v_smooth)
+    return (scale * fx, scale * fy, scale * fn, scale * c_n, scale * c_t, p, rx, ry)
 
 
 @kernel

@@ -33,14 +33,25 @@ CURRENT_VERSION = "v1"
 """The version whose defaults are ``ModelParams()``: the default of the environment classes
 when they are constructed without an id."""
 V0_PARAMS_HASH = "e4639343ee9465c2"
-"""``ModelParams.hash`` of the ``v0.json`` snapshot (of ``version_defaults("v0")`` as long as
-:data:`ADDED_AFTER_V0` is empty)."""
+"""``ModelParams.hash`` of the ``v0.json`` snapshot (``version_defaults("v0")`` has the fields of
+:data:`ADDED_AFTER_V0` besides, so its hash differs; its behaviour does not)."""
 
-ADDED_AFTER_V0: dict[str, dict[str, Any]] = {}
+ADDED_AFTER_V0: dict[str, dict[str, Any]] = {
+    "contacts": {
+        # the progressive seat and foot terms (issue 24): 0 = off, v0's laws
+        "foot_law_range": 0.010, "foot_material_depth": 0.020, "foot_bottomed_stiffness": 0.0,
+        "foot_bottoming_damping": 1.0, "seat_material_depth": 0.095,
+        "seat_densified_ratio": 0.0, "seat_densification_damping": 1.0,
+        # the toepan is the pedal
+        "pedal_pad": False,
+    },
+    "cabin": {"pedal_along": 0.15, "pedal_standoff": 0.02, "pedal_pad_length": 0.07},
+}
 """Fields added to the parameter records after the ``v0.json`` snapshot: group -> field -> the
-value that reproduces v0's behaviour (e.g. ``{"contacts": {"pedal_contact": False}}``; a
-segment of ``body`` nests one level more).  Applied on top of the snapshot: a field left out
-would take its new default in v0.  Empty while the records have the snapshot's fields."""
+value that reproduces v0's behaviour (a segment of ``body`` nests one level more).  Applied on
+top of the snapshot: a field left out would take its new default in v0.  The values of fields
+that act only through a switch that is off here (a depth beside a stiffness of 0) are pinned
+too, so that v0's record, and its hash, never move with the defaults."""
 
 
 @functools.cache

@@ -49,8 +49,11 @@ from brake_env.model.contacts import (
     EL_LY,
     EL_SEG,
     EL_SURFACES,
+    FOOT_LAW_ELEMENT,
+    GROUP_LEFT_FOOT,
     GROUP_OTHER,
     GROUP_RESTRAINT,
+    GROUP_RIGHT_FOOT,
     GROUP_RIGHT_REARFOOT,
     SEG_FOOT_R,
     SEG_HAT,
@@ -58,6 +61,7 @@ from brake_env.model.contacts import (
     SEG_THIGH_R,
     belt_force,
     element_table,
+    pedal_contact,
     surface_contact,
     surface_depth,
     toepan_heel_distance,
@@ -106,7 +110,12 @@ SC_TT_END = 13
 SC_TT_STOP_DEPTH = 14
 SC_TT_STOP_STIFFNESS = 15
 SC_KNEE_REACH = 16
-SC_COUNT = 17
+SC_TOE_X = 17
+SC_PEDAL_X = 18
+SC_PEDAL_Y = 19
+SC_PEDAL_SCALE = 20
+"""Forefoot elements' laws the pedal pad acts as (0: no pad, the toepan is the pedal)."""
+SC_COUNT = 21
 
 BELT_LAP = 0
 BELT_SHOULDER = 1
@@ -158,7 +167,9 @@ D_CHEST_X = 38
 D_LAP_STRETCH = 39
 D_SHOULDER_STRETCH = 40
 D_SEAT_PENETRATION = 41
-N_DIAG = 42
+D_FOOT_PENETRATION = 42
+D_PEDAL_MOMENT = 43
+N_DIAG = 44
 
 DIAG_NAMES = (
     "pedal_force_x", "pedal_force_y", "rearfoot_force_x", "rearfoot_force_y", "F_AT",
@@ -171,13 +182,16 @@ DIAG_NAMES = (
     "activation_glutei", "activation_hamstrings", "activation_rectus_femoris",
     "activation_vasti", "activation_gastrocnemius", "activation_soleus",
     "trunk_thigh_force", "max_penetration", "trunk_thigh_penetration", "hip_x", "chest_x",
-    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration",
+    "lap_belt_stretch", "shoulder_belt_stretch", "seat_penetration", "foot_penetration",
+    "pedal_moment",
 )
 """Names (and units by convention: N, m, m/s^2) of the diagnostics vector.  ``max_penetration``
 is the deepest penetration (m) of any contact element into a cabin surface it touches,
 ``chest_x`` the x of the shoulder belt's body point (m), ``*_belt_stretch`` the belt's
 length beyond its rest length (m, negative while slack, 0 while unlocked),
-``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back)."""
+``seat_penetration`` the deepest penetration (m) of a seat element (thigh or back),
+``foot_penetration`` that of a foot element (either foot), ``pedal_moment`` the moment (N m,
+counter-clockwise positive: dorsiflexing) of the pedal force about the right ankle."""
 
 
 class CompiledModel(NamedTuple):
@@ -215,6 +229,12 @@ def compile_model(params: ModelParams) -> CompiledModel:
     sc[SC_TT_STOP_DEPTH] = c.trunk_thigh_stop_depth
     sc[SC_TT_STOP_STIFFNESS] = c.trunk_thigh_stop_stiffness
     sc[SC_KNEE_REACH] = b.thigh.length + c.knee_point_offset
+    sc[SC_TOE_X] = b.toe_x
+    if c.pedal_pad:
+        sc[SC_PEDAL_X], sc[SC_PEDAL_Y] = params.cabin.pedal_point
+        start, end, count = c.foot_regions[-1]
+        spacing = (end - start) * (b.toe_x - b.heel_x) / count
+        sc[SC_PEDAL_SCALE] = params.cabin.pedal_pad_length / spacing
     belt_table = np.zeros((2, BELT_COLUMNS))
     belt_table[BELT_LAP] = (*belts.lap_anchor, *belts.lap_point, belts.lap_strain_at_reference,
                             belts.lap_stiffness, belts.damping_ratio, belts.unloading_ratio,
@@ -319,6 +339,7 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
     v_smooth = sc[SC_VSMOOTH]
 
     n_surfaces = surfaces.shape[0]
+    pedal_pad = sc[SC_PEDAL_SCALE] > 0.0
     for e in range(elements.shape[0]):
         s = int(elements[e, EL_SEG])
         lx = elements[e, EL_LX]
@@ -343,15 +364,19 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
                 diag[D_PENETRATION] = depth
             if group == GROUP_OTHER and depth > diag[D_SEAT_PENETRATION]:
                 diag[D_SEAT_PENETRATION] = depth
+            if (group == GROUP_RIGHT_FOOT or group == GROUP_RIGHT_REARFOOT
+                    or group == GROUP_LEFT_FOOT) and depth > diag[D_FOOT_PENETRATION]:
+                diag[D_FOOT_PENETRATION] = depth
             if fn == 0.0:
                 continue
             seg_force[s, 0] += fx
             seg_force[s, 1] += fy
             seg_force[s, 2] += rx * fy - ry * fx
             if s == SEG_FOOT_R:
-                if k == TOEPAN:
+                if k == TOEPAN and not pedal_pad:
                     diag[D_PEDAL_X] += fx
                     diag[D_PEDAL_Y] += fy
+                    diag[D_PEDAL_MOMENT] += rx * fy - ry * fx
                 if group == GROUP_RIGHT_REARFOOT:
                     diag[D_REAR_X] += fx
                     diag[D_REAR_Y] += fy
@@ -360,6 +385,10 @@ def state_derivative(y, u, vehicle_accel, belt_state, model, ws, ydot, diag, wan
                 diag[D_SEAT_Y] += fy
             if want_jac:
                 _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t)
+
+    if pedal_pad:
+        _pedal_pad(elements, sc, cos_phi, sin_phi, origin, origin_vel, omega, seg_force,
+                   seg_damping, want_jac, friction, v0, v_smooth, diag)
 
     foot_force_x = seg_force[SEG_FOOT_R, 0]
     foot_force_y = seg_force[SEG_FOOT_R, 1]
@@ -593,14 +622,47 @@ def _crash_outputs(segments, phi, omega, origin, j_origin, j_phi, bias_origin, j
     diag[D_F_AJ] = np.sqrt((joint_x - f_at * ux) ** 2 + (joint_y - f_at * uy) ** 2)
 
 
+@kernel
+def _pedal_pad(elements, sc, cos_phi, sin_phi, origin, origin_vel, omega, seg_force,
+               seg_damping, want_jac, friction, v0, v_smooth, diag):
+    """The pedal pad's force on the right foot (:func:`brake_env.model.contacts.pedal_contact`)
+    into the foot's forces and damping and into the pedal force's diagnostics."""
+    f = SEG_FOOT_R
+    fx, fy, fn, c_n, c_t, p, rx, ry = pedal_contact(
+        origin[f, 0], origin[f, 1], origin_vel[f, 0], origin_vel[f, 1], omega[f], cos_phi[f],
+        sin_phi[f], sc[SC_PEDAL_X], sc[SC_PEDAL_Y], sc[SC_HEEL_X], sc[SC_TOE_X],
+        sc[SC_PLANTAR_Y], elements, FOOT_LAW_ELEMENT, sc[SC_PEDAL_SCALE], friction, v0,
+        v_smooth)
+    if p > diag[D_PENETRATION]:
+        diag[D_PENETRATION] = p
+    if p > diag[D_FOOT_PENETRATION]:
+        diag[D_FOOT_PENETRATION] = p
+    if fn == 0.0:
+        return
+    moment = rx * fy - ry * fx
+    seg_force[f, 0] += fx
+    seg_force[f, 1] += fy
+    seg_force[f, 2] += moment
+    diag[D_PEDAL_X] += fx
+    diag[D_PEDAL_Y] += fy
+    diag[D_PEDAL_MOMENT] += moment
+    if want_jac:
+        _add_damping(seg_damping, f, rx, ry, -sin_phi[f], cos_phi[f], cos_phi[f], sin_phi[f],
+                     c_n, c_t)
+
+
 @inline_kernel
 def _add_point_damping(seg_damping, s, rx, ry, surfaces, k, c_n, c_t):
-    """Add G^T K G of one element to the segment's 3x3 damping block, where K = c_n n n^T +
-    c_t t t^T (sign: the force is -K v) and G maps (v_origin, omega) to the point velocity."""
-    nx = surfaces[k, SURF_NX]
-    ny = surfaces[k, SURF_NY]
-    tx = surfaces[k, SURF_TX]
-    ty = surfaces[k, SURF_TY]
+    """:func:`_add_damping` of an element against surface k (its normal and tangent)."""
+    _add_damping(seg_damping, s, rx, ry, surfaces[k, SURF_NX], surfaces[k, SURF_NY],
+                 surfaces[k, SURF_TX], surfaces[k, SURF_TY], c_n, c_t)
+
+
+@inline_kernel
+def _add_damping(seg_damping, s, rx, ry, nx, ny, tx, ty, c_n, c_t):
+    """Add G^T K G of one contact point at (rx, ry) from segment s's origin to the segment's 3x3
+    damping block, where K = c_n n n^T + c_t t t^T (sign: the force is -K v) and G maps
+    (v_origin, omega) to the point velocity."""
     k00 = c_n * nx * nx + c_t * tx * tx
     k01 = c_n * nx * ny + c_t * tx * ty
     k11 = c_n * ny * ny + c_t * ty * ty

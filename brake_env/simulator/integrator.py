@@ -59,6 +59,7 @@ from brake_env.simulator.derivative import (
     D_F_AT,
     D_F_CF,
     D_F_RF,
+    D_FOOT_PENETRATION,
     D_HIP_X,
     D_LAP,
     D_LAP_STRETCH,
@@ -174,24 +175,25 @@ PK_PENETRATION = 11
 PK_SEAT_PENETRATION = 12
 PK_KNEE_PANEL = 13
 PK_SEAT_FORCE = 14
-N_PEAKS = 15
+PK_FOOT_PENETRATION = 15
+N_PEAKS = 16
 PEAK_NAMES = ("F_RF", "F_AT", "F_CF", "F_AJ", "peak_dorsiflexion", "torso_pitch",
               "hip_excursion", "chest_excursion", "lap_belt_force", "shoulder_belt_force",
               "trunk_thigh_force", "max_penetration", "seat_penetration", "knee_panel_depth",
-              "seat_force")
+              "seat_force", "foot_penetration")
 """Running maxima tracked during the crash: the four foot/ankle forces (N), ankle dorsiflexion
 (deg), the kinematic checks (torso pitch forward of vertical, deg; forward excursion of the hip
 joint and of the chest point since impact, m; lap, shoulder belt and trunk-thigh forces, N;
 deepest penetration of any contact element into a cabin surface, and of a seat element, m;
 depth of the front of a knee beyond the instrument panel's line, m, negative: clearance;
 magnitude of the seat pan's and seat back's resultant force on the body, normal and friction,
-N)."""
+N; deepest penetration of a foot element, m)."""
 FORCE_PEAKS = ("F_RF", "F_AT", "F_CF", "F_AJ", "lap_belt_force", "shoulder_belt_force",
                "trunk_thigh_force", "seat_force")
 """The peaks of :data:`PEAK_NAMES` that are forces (N): one that stays 0 over the crash has no
 peak, and its recorded time (the start of the window) is no peak time."""
 _PEAK_DIAG = (D_F_RF, D_F_AT, D_F_CF, D_F_AJ, -1, -1, D_HIP_X, D_CHEST_X, D_LAP, D_SHOULDER,
-              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1, -1)
+              D_TRUNK_THIGH, D_PENETRATION, D_SEAT_PENETRATION, -1, -1, D_FOOT_PENETRATION)
 """Diagnostic of each peak (-1: computed in :func:`_observe`, from the state (dorsiflexion,
 torso pitch, the knees) or from two diagnostics (the seat force's components))."""
 

@@ -41,6 +41,7 @@ from brake_env.simulator.derivative import (
     D_HAT_HEIGHT,
     D_HD,
     D_HIP_X,
+    D_PEDAL_MOMENT,
     N_MUSCLES,
 )
 from brake_env.simulator.integrator import (
@@ -51,7 +52,8 @@ from brake_env.simulator.integrator import (
 )
 
 PRE_IMPACT_NAMES = ("pedal_force", "heel_distance", "hip_angle", "knee_angle", "ankle_angle",
-                    "hat_com_height", "achilles_force", "hip_seat_height", "kinetic_energy")
+                    "hat_com_height", "achilles_force", "hip_seat_height", "kinetic_energy",
+                    "pedal_lever_arm")
 """Pre-impact variables: BF (N), HD (m), right hip/knee/ankle angles (deg, clinical convention),
 HAT COM height above the seat bight (m), the braking Achilles tendon force F_AT (N), the
 height of the hip joint (H-point) above the seat pan's line (m; about 0.05 for a relaxed driver:
@@ -59,7 +61,10 @@ the thigh's posterior offset less the cushion's sink) and the body's kinetic ene
 the vehicle (J; near 0 for the publication's "stable braking postures", 1 J is the whole body
 moving at 0.16 m/s).  The last two are not criteria of the publication: they show the drivers
 who pushed themselves up off the seat while the reclining trunk kept their HAT COM under the
-0.60 m limit, and those still moving when the crash begins (the pelvis still rising)."""
+0.60 m limit, and those still moving when the crash begins (the pelvis still rising).  Then
+the pedal force's lever arm about the right ankle (m, its moment over BF; positive when it
+dorsiflexes the foot; NaN without pedal force): the lever against which the calf muscles
+brake, since F_AT times their moment arm balances BF times it."""
 
 REJECTION_REASONS = ("pedal_force", "heel_distance", "hat_com_height", "unstable")
 """Why a trial is not accepted: one of the three criteria of SPEC section 7, or a braking phase
@@ -238,6 +243,8 @@ def pre_impact_variables(diag: np.ndarray, y: np.ndarray, protocol: Protocol) ->
         "hip_seat_height": _hip_seat_height(y, protocol.seat_pan_line),
         "kinetic_energy": float(kinetic_energy(y[:N_COORDS], y[N_COORDS:2 * N_COORDS],
                                                protocol.segments)),
+        "pedal_lever_arm": (float(diag[D_PEDAL_MOMENT] / diag[D_BF]) if diag[D_BF] > 0.0
+                            else math.nan),
         "accepted": flags == 0,
         "rejection_reasons": rejection_reasons(flags),
     }

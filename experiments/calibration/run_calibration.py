@@ -3,7 +3,11 @@
 
     python experiments/calibration/run_calibration.py [--out experiments/calibration/run]
         [--trials 400] [--evaluations 250] [--seed 0] [--start probe|defaults] [--toepan-angle]
-        [--at-rest] [--sigma0 S]
+        [--at-rest] [--sigma0 S] [--crash]
+
+``--crash`` adds the crash targets the publication released (acceptance counts, Table 3 mean
+peak forces, peaks within 60 ms, dorsiflexion share; issue 24): every candidate then also
+crashes its accepted trials.
 
 Resumable (rerun the same command). Outputs: ``history.csv`` (every evaluation), ``result.json``
 (the best parameters and their statistics, run time), ``sensitivity.csv`` and ``report.md``.
@@ -21,6 +25,7 @@ import numpy as np
 
 from agents.calibration import (
     ACHILLES_RANGE,
+    CRASH_TARGETS,
     FREE_PARAMETERS,
     TABLE2,
     TOEPAN_ANGLE,
@@ -47,7 +52,9 @@ def _markdown_table(table) -> str:
 
 def write_report(out: Path, result: dict, table, free=FREE_PARAMETERS) -> None:
     s = result["statistics"]
-    lines = ["# Calibration of the unpublished parameters (braking phase only)", "",
+    crash = result["settings"].get("crash", False)
+    phases = "braking and crash" if crash else "braking phase only"
+    lines = [f"# Calibration of the unpublished parameters ({phases})", "",
              f"CMA-ES, {result['evaluations']} evaluations of {result['settings']['n_trials']} "
              f"random stimulation sets (common random numbers, seed "
              f"{result['settings']['seed']}), {result['wall_time_s'] / 60:.1f} min on 2 cores; "
@@ -70,8 +77,16 @@ def write_report(out: Path, result: dict, table, free=FREE_PARAMETERS) -> None:
     lines += ["", f"Braking Achilles tendon force, 2nd-98th percentile over accepted trials: "
               f"{s['achilles_force_p02']:.0f}-{s['achilles_force_p98']:.0f} N (publication "
               f"{ACHILLES_RANGE[0]:.0f}-{ACHILLES_RANGE[1]:.0f} N). Accepted fraction "
-              f"{s['accepted_fraction']:.2f}.", "",
-              "## Sensitivity (central differences at the calibrated values)", "",
+              f"{s['accepted_fraction']:.2f}.", ""]
+    if crash:
+        lines += ["## Crash targets against achieved", "", "| statistic | target | achieved |",
+                  "| --- | --- | --- |"]
+        for name, (target, tolerance) in CRASH_TARGETS.items():
+            lines.append(f"| {name} | {target:g} (+/- {tolerance:g}) | {s[name]:.4g} |")
+        for name in ("F_CF_within_60ms", "F_AJ_within_60ms"):
+            lines.append(f"| {name} | >= 0.8 | {s[name]:.3g} |")
+        lines += [f"| dorsiflexion_share | 0.05-0.20 | {s['dorsiflexion_share']:.3g} |", ""]
+    lines += ["## Sensitivity (central differences at the calibrated values)", "",
               "d(statistic)/d(parameter), statistic units per parameter unit:", "",
               _markdown_table(table)]
     (out / "report.md").write_text("\n".join(lines) + "\n")
@@ -100,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--at-rest", action="store_true",
                         help="count as accepted only the trials also at rest at impact (kinetic "
                              "energy at most 1 J): a stricter protocol than the publication's")
+    parser.add_argument("--crash", action="store_true",
+                        help="also crash the accepted trials and fit the released crash targets")
     parser.add_argument("--sigma0", type=float, default=None,
                         help="CMA-ES's initial step in the unit box (default 0.2 from the probe "
                              "point, 0.08 from the defaults)")
@@ -115,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     at_rest = SETTLED_KINETIC_ENERGY_J if args.at_rest else None
     result = calibrate(out, n_trials=args.trials, seed=args.seed,
                        max_evaluations=args.evaluations, start=start, sigma0=sigma0, free=free,
-                       max_kinetic_energy=at_rest)
+                       max_kinetic_energy=at_rest, crash=args.crash)
     values = [result["values"][p.name] for p in free]
     if args.no_sensitivity:
         import pandas as pd
@@ -123,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         table = pd.DataFrame()
     else:
         table = sensitivity(values, n_trials=args.trials, seed=args.seed, free=free,
-                            max_kinetic_energy=at_rest)
+                            max_kinetic_energy=at_rest, crash=args.crash)
         table.to_csv(out / "sensitivity.csv")
     result["total_wall_time_s"] = time.perf_counter() - t0
     (out / "result.json").write_text(json.dumps(result, indent=2))
