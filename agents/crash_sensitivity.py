@@ -55,26 +55,62 @@ def variant_params(overrides: dict[str, Any]) -> ModelParams:
     return DEFAULTS.replace(**overrides)
 
 
+PUBLISHED_PEAK_WINDOW = 0.060
+"""Time after impact (s) within which the publication's foot and ankle forces peaked (SPEC
+section 7)."""
+INJURIOUS_DORSIFLEXION = 45.0
+"""Ankle dorsiflexion (deg) beyond which ankle injury is associated (SPEC section 8, Begeman &
+Prasad 1990)."""
+
+
 def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
-    """Statistics of the accepted, crashed trials of a :func:`simulate_trials` frame (N, deg,
-    m, fractions); ``pulse_duration`` (s) separates peaks within and after the pulse."""
+    """Statistics of a :func:`simulate_trials` frame (N, s after impact, deg, m, fractions);
+    ``pulse_duration`` (s) separates peaks within and after the pulse.
+
+    The crash statistics and the Table 2 means (``<variable>_mean``) are over the accepted,
+    crashed trials; the pedal force's lever arm about the ankle (10th, 50th and 90th
+    percentiles over those with pedal force) and the braking Achilles force (2nd and 98th) over the
+    accepted trials, crashed or not.  A force peak's time (``t_<peak>_median``) is the median
+    over the crashes in which that force rose above 0 (a force that stays 0 has no peak).  The
+    fractions are of all trials: accepted, and passing the pedal-force and heel-distance
+    criteria (``bf_hd_fraction``; a braking phase that could not be integrated passes none)."""
     a = df[df.accepted & df.crashed]
+    accepted = df[df.accepted]
     row = {"accepted_fraction": float(df.accepted.mean()),
+           "bf_hd_fraction": float((~df.rejected_pedal_force & ~df.rejected_heel_distance
+                                    & ~df.rejected_unstable).mean()),
            "ankle_angle_mean": float(a.ankle_angle.mean()),
            "knee_angle_mean": float(a.knee_angle.mean())}
+    for variable in ("pedal_force", "hip_angle", "heel_distance"):
+        row[f"{variable}_mean"] = float(a[variable].mean())
     for peak in ("F_RF", "F_CF", "F_AJ"):
         row[f"{peak}_mean"] = float(a[peak].mean())
         row[f"{peak}_p95"] = float(np.percentile(a[peak], 95))
+        row[f"t_{peak}_median"] = float(a.loc[a[peak] > 0.0, f"t_{peak}"].median())
     for peak in ("F_CF", "F_AJ"):
         row[f"{peak}_in_pulse"] = float((a[f"t_{peak}"] <= pulse_duration).mean())
+        row[f"{peak}_in_60ms"] = float((a[f"t_{peak}"] <= PUBLISHED_PEAK_WINDOW).mean())
+    row["dorsiflexion_over_45"] = float((a.peak_dorsiflexion > INJURIOUS_DORSIFLEXION).mean())
+    row["heel_loaded"] = float((a.F_RF > 0.0).mean())
     row["torso_pitch_median"] = float(a.torso_pitch.median())
+    row["torso_pitch_p95"] = float(np.percentile(a.torso_pitch, 95))
     row["hip_excursion_median"] = float(a.hip_excursion.median())
+    row["hip_excursion_p95"] = float(np.percentile(a.hip_excursion, 95))
     row["shoulder_belt_median"] = float(a.shoulder_belt_force.median())
     row["seat_force_median"] = float(a.seat_force.median())
     row["seat_force_p95"] = float(np.percentile(a.seat_force, 95))
     row["seat_force_max"] = float(a.seat_force.max())
     row["seat_penetration_median"] = float(a.seat_penetration.median())
+    row["seat_penetration_p99"] = float(np.percentile(a.seat_penetration, 99))
     row["seat_penetration_max"] = float(a.seat_penetration.max())
+    row["foot_penetration_median"] = float(a.foot_penetration.median())
+    row["foot_penetration_p99"] = float(np.percentile(a.foot_penetration, 99))
+    lever_arm = accepted.pedal_lever_arm.dropna()      # NaN: no pedal force, no lever
+    row["pedal_lever_arm_median"] = float(lever_arm.median())
+    for q in (10, 90):
+        row[f"pedal_lever_arm_p{q}"] = float(np.percentile(lever_arm, q))
+    for q in (2, 98):
+        row[f"achilles_force_p{q}"] = float(np.percentile(accepted.achilles_force, q))
     return row
 
 
@@ -91,4 +127,5 @@ def crash_sensitivity(n: int = 400, seed: int = 0,
     return pd.DataFrame(rows)
 
 
-__all__ = ["VARIANTS", "crash_sensitivity", "summarise", "variant_params"]
+__all__ = ["INJURIOUS_DORSIFLEXION", "PUBLISHED_PEAK_WINDOW", "VARIANTS", "crash_sensitivity",
+           "summarise", "variant_params"]
