@@ -144,9 +144,38 @@ Achilles force balances (about 0.06-0.07 m on a 45 deg toepan, where a plantarfl
 on its toes)."""
 
 
+def _set_forefoot_end(g: dict[str, dict[str, Any]], v: float, base: ModelParams) -> None:
+    regions = list(base.contacts.foot_regions)
+    start, _, count = regions[-1]
+    regions[-1] = (start, float(v), count)
+    g.setdefault("contacts", {})["foot_regions"] = tuple(regions)
+
+
+FOREFOOT_END = FreeParameter("forefoot_end", 0.80, 1.0, 1.0, "of the heel-to-toe length",
+                             _set_forefoot_end, lambda p: p.contacts.foot_regions[-1][1])
+"""Where the forefoot's contact elements end along the heel-to-toe line (the publication's 22
+elements: their placement is not given): from the toe pads beyond the metatarsal heads (0.8;
+the ball of the foot lies at about 0.73 of the foot length, crash_contacts_and_pulses.md
+section 3) to the toe tip (1.0, SPEC section 4's layout).  Free in the crash calibration of
+issue 24 (``run_calibration.py --crash --forefoot-end``)."""
+
+
+PEDAL_PAD = (
+    FreeParameter("pedal_along", 0.0, 0.25, 0.15, "m", _set("cabin", "pedal_along"),
+                  lambda p: p.cabin.pedal_along),
+    FreeParameter("pedal_standoff", 0.0, 0.06, 0.02, "m", _set("cabin", "pedal_standoff"),
+                  lambda p: p.cabin.pedal_standoff),
+)
+"""The pedal pad's place (``contacts.pedal_pad``), unpublished: up the toepan from the
+junction to where the ball of a foot with its heel on the floor meets it (about 200 mm along
+the shoe plane from the heel point, SAE J4004's BOFRP; crash_contacts_and_pulses.md section 3),
+and in front of the toepan from flush ("fully depressed to the toepan surface") to a pad left
+short of it by its travel stop."""
+
+
 def free_parameters_named(names: Sequence[str]) -> tuple[FreeParameter, ...]:
     """The free parameters of these names (a run's ``settings["free"]``), in that order."""
-    known = {p.name: p for p in (*FREE_PARAMETERS, TOEPAN_ANGLE)}
+    known = {p.name: p for p in (*FREE_PARAMETERS, TOEPAN_ANGLE, FOREFOOT_END, *PEDAL_PAD)}
     unknown = [n for n in names if n not in known]
     if unknown:
         raise ValueError(f"unknown free parameter(s) {unknown}; known: {sorted(known)}")
@@ -415,7 +444,8 @@ def sensitivity(values: Sequence[float], n_trials: int = 400, seed: int = 0,
     return pd.DataFrame(rows).T
 
 
-__all__ = ["ACHILLES_RANGE", "CRASH_TARGETS", "FREE_PARAMETERS", "TABLE2", "TOEPAN_ANGLE",
+__all__ = ["ACHILLES_RANGE", "CRASH_TARGETS", "FOREFOOT_END", "FREE_PARAMETERS", "TABLE2",
+           "PEDAL_PAD", "TOEPAN_ANGLE",
            "FreeParameter", "braking_statistics", "calibrate", "crash_statistics", "evaluate",
            "free_parameters_named",
            "objective_terms", "params_for", "sensitivity"]

@@ -291,7 +291,7 @@ register_command("evaluate", "evaluate a trained agent or a baseline on held-out
 
 
 DEMO_PPO_STEPS = 4096
-"""Env steps of the demo's PPO run (BrakePosture-v0 episodes, about a minute on 2 cores)."""
+"""Env steps of the demo's PPO run (BrakePosture-v1 episodes, about a minute on 2 cores)."""
 DEMO_CMAES_EVALUATIONS = 240
 """The demo's CMA-ES budget (a quarter of the yardstick's default, about 5 s on 2 cores)."""
 DEMO_EPISODES = 20
@@ -312,7 +312,7 @@ def _add_demo_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_demo(args: argparse.Namespace) -> int:
     """One trial with its figure, a small baseline study with its report, one closed-loop
-    BrakeCrash-v0 episode, a short PPO run on BrakePosture-v0 and its evaluation against the
+    BrakeCrash-v1 episode, a short PPO run on BrakePosture-v1 and its evaluation against the
     random and CMA-ES baselines: every layer of the product, end to end, in a few minutes."""
     import gymnasium as gym
     import numpy as np
@@ -344,8 +344,8 @@ def _run_demo(args: argparse.Namespace) -> int:
     summary = run_study(study_dir, n=args.n, seed=0, progress=False)
     report = write_report(study_dir)
     print(f"     {summary.counts.get('accepted', 0)} of {args.n} accepted; report: {report}")
-    print("3/5  one BrakeCrash-v0 episode, constant moderate braking")
-    env = gym.make("BrakeCrash-v0")
+    print("3/5  one BrakeCrash-v1 episode, constant moderate braking")
+    env = gym.make("BrakeCrash-v1")
     env.reset(seed=0)
     action = np.array(stimulation, dtype=np.float32) * 2.0 - 1.0
     total, steps, done, info = 0.0, 0, False, {}
@@ -370,7 +370,7 @@ def _demo_agents(out: Path, study_dir: Path, ppo_steps: int, cmaes_evaluations: 
     from agents.train import TrainError, train
     from brake_env.envs.config import DEFAULT_TARGET_PEDAL_FORCE
 
-    env_id = "BrakePosture-v0"
+    env_id = "BrakePosture-v1"
     print(f"4/5  PPO on {env_id}, {ppo_steps} env steps (hyperparameters: "
           "experiments/agents/hyperparams/ppo.yml)")
     try:

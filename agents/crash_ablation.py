@@ -47,11 +47,16 @@ and foot laws at every depth.  ``hardin2004`` holds them today; named here so th
 model stays that if the preset's scope changes."""
 
 
+SPEC_FOOT_REGIONS = ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 1.0, 8))
+"""SPEC section 4's foot layout: rearfoot, midfoot and forefoot elements to the toe tip."""
+
+
 def publication_params() -> ModelParams:
     """Hardin et al. (2004) as SPEC gives it: ``hardin2004`` restraints (lossless belts on the
     substernum, no trunk-thigh contact, linear cushions, two back elements), SPEC section 5's
     cabin (angles from its segments: 14.04 deg pan, 25.03 deg recline, 45 deg toepan), section
-    4's back points and v0, section 2's ankle reference and the issue-24 terms off."""
+    4's back points, foot layout and v0, section 2's ankle reference and the issue-24 terms
+    off."""
     (bx, by), (fx, fy), (tx, ty) = SPEC_SEAT_BIGHT, SPEC_SEAT_FRONT_EDGE, SPEC_SEAT_BACK_TOP
     cabin = {"seat_bight": SPEC_SEAT_BIGHT,
              "seat_pan_angle_deg": math.degrees(math.atan2(fy - by, fx - bx)),
@@ -61,7 +66,7 @@ def publication_params() -> ModelParams:
     return ModelParams().with_restraints("hardin2004").replace(
         cabin=cabin, muscles={"ankle_reference_deg": SPEC_ANKLE_REFERENCE_DEG},
         contacts={"back_points": SPEC_BACK_POINTS, "friction_velocity": SPEC_FRICTION_VELOCITY,
-                  **ISSUE_24_OFF})
+                  "foot_regions": SPEC_FOOT_REGIONS, **ISSUE_24_OFF})
 
 
 def _named(cls: type, group: str, prefix: str) -> tuple[Field, ...]:

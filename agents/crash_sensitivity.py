@@ -36,16 +36,19 @@ VARIANTS: list[tuple[str, dict[str, dict[str, Any]]]] = [
     ("belt unloading ratio 6", {"belts": {"unloading_ratio": 6.0}}),
     ("belts return no energy (unloading 1000)", {"belts": {"unloading_ratio": 1000.0}}),
     ("realistic1992 belts", {"preset": "realistic1992"}),
-    ("seat bottoming ratio 100", {"contacts": {"seat_bottoming_ratio": 100.0}}),
-    ("seat bottoming ratio 25", {"contacts": {"seat_bottoming_ratio": 25.0}}),
-    ("seat bottoming ratio 25, front face 0.10 m", {"contacts": {
-        "seat_bottoming_ratio": 25.0, "seat_front_face_depth": 0.10}}),
+    ("seat densified ratio 15", {"contacts": {"seat_densified_ratio": 15.0}}),
+    ("seat densified ratio 60", {"contacts": {"seat_densified_ratio": 60.0}}),
+    ("seat material 75 mm", {"contacts": {"seat_material_depth": 0.075}}),
+    ("foot bottomed stiffness 5e5 N/m", {"contacts": {"foot_bottomed_stiffness": 5e5}}),
+    ("foot bottomed stiffness 2e6 N/m", {"contacts": {"foot_bottomed_stiffness": 2e6}}),
+    ("foot material 16 mm", {"contacts": {"foot_material_depth": 0.016}}),
 ]
 """(label, overrides) of each variant: ``ModelParams.replace`` groups, or ``{"preset": name}``
 for a restraint preset.  The ankle reference, friction v0 and the seat position are calibrated
-(braking only); the belt damping and unloading ratios are restraints.md's estimates; the seat
-bottoming ratio (SPEC section 10's addition, 1000 by default) is the seat-force artefact's
-lever (README), with the front face moved beyond the deeper contacts it allows."""
+(braking only); the belt damping and unloading ratios are restraints.md's estimates; the seat's
+and the feet's progressive terms (issue 24) span the ranges of crash_contacts_and_pulses.md
+sections 1-2 (the seat's end stiffness 200-500 kN/m, thinner foam, a stiffer or thinner heel
+pad and sole)."""
 
 
 def variant_params(overrides: dict[str, Any]) -> ModelParams:

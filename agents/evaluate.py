@@ -43,7 +43,7 @@ import brake_env  # noqa: F401  (registers the environments)
 from agents.train import TEST_SEED_START, TrainError, load_trained
 from agents.yardstick import info_row
 from brake_env.params import MUSCLE_NAMES
-from brake_env.registration import ENV_IDS
+from brake_env.registration import ENV_IDS, ENV_VERSIONS, env_name
 from brake_env.risk import OUTPUTS, RiskMap, paper_risk_map
 
 __all__ = [
@@ -61,7 +61,7 @@ SIMILAR_BF_FRACTION = 0.10
 """Study trials whose BF is within this fraction of the episode's BF count as "similar"."""
 MIN_SIMILAR = 10
 """Fewer similar study trials than this: no percentile (NaN)."""
-CMAES_EVALUATIONS = {"BrakePosture-v0": 960, "BrakeCrash-v0": 240}
+CMAES_EVALUATIONS = {"BrakePosture": 960, "BrakeCrash": 240}
 """Default CMA-ES budget (candidates) per search, as :mod:`agents.yardstick`."""
 
 EPISODE_COLUMNS = (
@@ -154,9 +154,11 @@ def _baseline_policy(name: str, env_id: str, env_kwargs: dict[str, Any], seeds: 
     if name == "random":
         return ConstantActions(np.random.default_rng(seed).uniform(low, high, (n, 6))), {
             "generator": f"numpy.random.default_rng({seed}).uniform({low}, {high}, ({n}, 6))"}
-    budget = cmaes_evaluations or CMAES_EVALUATIONS[env_id]
+    budget = cmaes_evaluations or CMAES_EVALUATIONS[env_name(env_id)]
+    # the yardsticks run the evaluated id's version
+    env_kwargs = {**env_kwargs, "version": ENV_VERSIONS[env_id]}
     t0 = time.perf_counter()
-    if env_id == "BrakeCrash-v0":
+    if env_name(env_id) == "BrakeCrash":
         best = yardstick.best_constant_crash_stimulation(seeds, evaluations=budget, seed=seed,
                                                          env_kwargs=env_kwargs)
         actions = np.tile(best.action, (n, 1))
@@ -591,11 +593,11 @@ def evaluate(out_dir: str | os.PathLike[str], model_dir: str | os.PathLike[str] 
     out.mkdir(parents=True, exist_ok=True)
     if baseline is not None:
         # Only the posture search is per context; the crash search is over the seeds.
-        contexts = (episode_contexts(env_id, kwargs, seeds) if env_id == "BrakePosture-v0"
+        contexts = (episode_contexts(env_id, kwargs, seeds) if env_name(env_id) == "BrakePosture"
                     else [{} for _ in seeds])
         policy, note = _baseline_policy(baseline, env_id, kwargs, seeds, contexts, seed,
                                         cmaes_evaluations)
-    crash = env_id == "BrakeCrash-v0"
+    crash = env_name(env_id) == "BrakeCrash"
     summaries, series = play(env_id, kwargs, policy, seeds, record_series=crash)
     frame = _episode_frame(summaries, seeds, name, study, fitted)
     # Only now that the new evaluation exists: a failed one leaves the earlier files alone.

@@ -316,8 +316,9 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def _env_config(env_id: str, env_kwargs: Mapping[str, Any]) -> Any:
     from brake_env.envs.config import CrashConfig, PostureConfig
+    from brake_env.registration import env_name
 
-    cls = PostureConfig if env_id == "BrakePosture-v0" else CrashConfig
+    cls = PostureConfig if env_name(env_id) == "BrakePosture" else CrashConfig
     try:
         return cls.from_options(None, **dict(env_kwargs))
     except (TypeError, ValueError) as exc:
@@ -326,7 +327,8 @@ def _env_config(env_id: str, env_kwargs: Mapping[str, Any]) -> Any:
 
 def _identity(algo: str, env_id: str, env_kwargs: Mapping[str, Any], steps: int, seed: int,
               hp: Hyperparams) -> dict[str, Any]:
-    from brake_env.params import ModelParams
+    from brake_env.presets import version_defaults
+    from brake_env.registration import ENV_VERSIONS
 
     return {
         "format": RUN_FORMAT,
@@ -337,7 +339,7 @@ def _identity(algo: str, env_id: str, env_kwargs: Mapping[str, Any], steps: int,
         "steps": steps,
         "seed": seed,
         "hyperparams": hp.raw,
-        "params_hash": ModelParams().hash,
+        "params_hash": version_defaults(ENV_VERSIONS[env_id]).hash,
         "brake_env_version": brake_env.__version__,
     }
 

@@ -49,8 +49,10 @@ from gymnasium.vector import AutoresetMode
 import brake_env  # noqa: F401  (registers the environments)
 from brake_env.envs.actions import to_stimulation
 
-POSTURE_ID = "BrakePosture-v0"
-CRASH_ID = "BrakeCrash-v0"
+POSTURE_ID = "BrakePosture-v1"
+CRASH_ID = "BrakeCrash-v1"
+"""The ids the yardsticks run (the current version); ``env_kwargs={"version": "v0"}`` runs them
+on another version's defaults, as :mod:`agents.evaluate` does for a run of that version."""
 POPSIZE = 12
 """Candidates per CMA-ES generation."""
 POSTURE_EVALUATIONS = 960

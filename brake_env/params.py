@@ -144,11 +144,12 @@ class MuscleParams:
     moment_arm_hip: tuple[float, ...] = (-0.062, -0.072, 0.034, 0.0, 0.0, 0.0)
     moment_arm_knee: tuple[float, ...] = (0.0, -0.034, 0.050, 0.042, -0.020, 0.0)
     moment_arm_ankle: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, -0.053, -0.053)
-    ankle_reference_deg: float = 86.7
-    """[default -> calibrated] Angle (deg) added to the ankle angle in the length table of the
-    ankle muscles (gastrocnemius, soleus): L_m = L_muscle - d_ankle (phi_ankle + reference).  90
-    (SPEC section 2's switch) measures from a foot in line with the shank; 0 takes the table
-    literally, which leaves both ankle muscles slack at every realistic posture."""
+    ankle_reference_deg: float = 61.1
+    """[default -> calibrated; round 5 of issue 24, v0 86.7] Angle (deg) added to the ankle
+    angle in the length table of the ankle muscles (gastrocnemius, soleus): L_m = L_muscle -
+    d_ankle (phi_ankle + reference).  90 (SPEC section 2's switch) measures from a foot in
+    line with the shank; 0 takes the table literally, which leaves both ankle muscles slack at
+    every realistic posture."""
     see_strain_at_max_force: float = 0.04
     fv_a: float = 0.25
     """Hill's curvature constant A of the concentric force-velocity curve."""
@@ -199,35 +200,38 @@ class ContactParams:
     """Contact elements, friction and belts (SPEC section 4)."""
 
     foot_regions: tuple[tuple[float, float, int], ...] = ((0.0, 0.3, 8), (0.3, 0.6, 6),
-                                                          (0.6, 1.0, 8))
-    """[default] (start, end, count) of rearfoot, midfoot and forefoot elements as fractions of
-    the heel-to-toe length; elements sit at the centres of equal sub-intervals of each region."""
+                                                          (0.6, 0.95, 8))
+    """[default -> calibrated] (start, end, count) of rearfoot, midfoot and forefoot elements as
+    fractions of the heel-to-toe length; elements sit at the centres of equal sub-intervals of
+    each region.  The publication gives 22 elements in three regions, not their placement;
+    SPEC section 4's forefoot ends at the toe tip (1.0, v0), the crash calibration of issue
+    24 (round 5) ends it at 0.95 (range 0.8-1.0: from the toe pads beyond the metatarsal heads
+    to the tip)."""
     foot_a: float = 8839.0
     foot_b: float = 1.066
     foot_c: float = 376.8
     foot_d: float = 0.4456
     foot_e: float = 0.3896
     foot_law_range: float = 0.010
-    """[issue 24] Penetration (m) up to which the published foot law holds alone:
+    """[default added, issue 24] Penetration (m) up to which the published foot law holds alone:
     the deformation range of its source data, a shod heel struck in vivo (Aerts & De Clercq
     1993; heel pads deform about 10 mm at running loads, Aerts et al. 1995, and 11.3 mm at most
     in an in-vivo drop test, Kinoshita et al. 1993: crash_contacts_and_pulses.md section 2.1).
     Beyond it the progressive term of :func:`brake_env.model.contacts.progressive_force` adds
     the stiffening of a heel pad and sole that bottom out."""
     foot_material_depth: float = 0.020
-    """[issue 24] Compressible depth (m) under a foot element: a heel pad of
+    """[default added, issue 24] Compressible depth (m) under a foot element: a heel pad of
     about 16 mm in vivo (median, dual fluoroscopy) on a thin driving shoe's sole of about 4 mm;
     the usable heel depth is 10-20 mm, 7-14 mm at the ball (crash_contacts_and_pulses.md
     sections 2.1-2.2).  The progressive term reaches its full stiffness here, and an element
     deeper than this compresses bone (the plausibility check)."""
-    foot_bottomed_stiffness: float = 0.0
-    """[issue 24; off (0) until its calibrated defaults land, 1e6 the sourced value] Added
-    stiffness (N/m per element) of a bottomed heel pad and
+    foot_bottomed_stiffness: float = 1.0e6
+    """[default added, issue 24] Added stiffness (N/m per element) of a bottomed heel pad and
     sole, reached at ``foot_material_depth``: above about 2 kN a foot region acts nearly rigid,
     at least 2e6 N/m (crash_contacts_and_pulses.md section 2.2), which the 2-4 elements of a
     toe or heel contact give.  0 = the published law at every depth (``hardin2004``)."""
     foot_bottoming_damping: float = 1.0
-    """[issue 24] Hunt-Crossley damping (s/m) of the foot's progressive term:
+    """[default added, issue 24] Hunt-Crossley damping (s/m) of the foot's progressive term:
     0.5-1.5 s/m gives the heel pad's 30-60 % loss (crash_contacts_and_pulses.md section 2.3)."""
     thigh_count: int = 30
     thigh_extent: float = 0.85
@@ -236,10 +240,11 @@ class ContactParams:
     """Posterior offset of the thigh elements from the thigh axis (m)."""
     thigh_stiffness: float = 657.12
     thigh_damping: float = 57.92
-    back_points: tuple[tuple[float, float], ...] = ((-0.194, 0.08), (-0.204, 0.40))
+    back_points: tuple[tuple[float, float], ...] = ((-0.156, 0.08), (-0.166, 0.40))
     """[default -> calibrated] L5 and T4 points of the back in the HAT frame (m).  SPEC section
     4's (-0.09, 0.08), (-0.10, 0.40) put the back surface 9-10 cm behind the hip joint; the
-    calibration (experiments/calibration) moved both 10.4 cm deeper."""
+    calibration (experiments/calibration) moved both 6.6 cm deeper (round 5 of issue 24; v0's
+    round 4: 10.4 cm)."""
     upper_back_height: float = 0.48
     """[default added, SPEC section 10] Height (m, along the trunk from the hip) of one more
     back element, at the shoulder blades, on the line through the two back points and
@@ -258,29 +263,32 @@ class ContactParams:
     """[default added, SPEC section 10] Penetration (m) of a seat-pan or seat-back element at
     which the cushion bottoms out: the publication sized both cushions for "a total seat
     deformation of 2 cm under full body weight".  Up to it the published linear law holds."""
-    seat_bottoming_ratio: float = 1000.0
-    """[default added, SPEC section 10; to be replaced by ``seat_densified_ratio``] Stiffness
-    of a bottomed cushion (beyond the travel) as a multiple of the published cushion
-    stiffness, a plate that builds up over 3 mm after the travel; its damping follows the
-    publication's critical-damping rule (times the square root of the ratio).  1000 puts
-    20 kN (median) and up to 376 kN on the body in a crash (issue 24).  0 = none."""
+    seat_bottoming_ratio: float = 300.0
+    """[default added, SPEC section 10; changed in issue 24] Stiffness of a bottomed seat
+    element as a multiple of its cushion stiffness, a stop that builds up over 3 mm
+    (``BOTTOMING_WIDTH``); its damping follows the publication's critical-damping rule (times
+    the square root of the ratio).  With the progressive term (``seat_densified_ratio`` > 0)
+    it starts at ``seat_material_depth``: the occupant's bone on the pan through the compressed
+    foam and tissue, 200 kN/m on a thigh element (a handful of elements under the femur: the
+    MN/m of bone on a frame).  Without it (v0: 1000) it starts at the cushion's 20 mm travel:
+    a plate 1000 times stiffer than the cushion, which put 20 kN (median) and up to 376 kN on
+    the body in a crash.  0 = none."""
     seat_material_depth: float = 0.095
-    """[issue 24] Compressible depth (m) under a seat element: 80 mm of cushion
+    """[default added, issue 24] Compressible depth (m) under a seat element: 80 mm of cushion
     foam under the hip (Wang, Xing & Huang 2019 recommend more than 80 mm) and the 10-25 mm of
     buttock tissue left to compress under a crash load (Makhsous et al. 2011, Sonenblum et al.
     2020), crash_contacts_and_pulses.md sections 1.1-1.2.  Beyond the cushion travel the
     progressive term (the foam densifying, the tissue in series) rises to its full stiffness
     here; deeper, the occupant's bone loads the pan (the plausibility check)."""
-    seat_densified_ratio: float = 0.0
-    """[issue 24; off (0) until its calibrated defaults land] Added stiffness of a seat element
-    at ``seat_material_depth`` as a multiple of its cushion stiffness.  30 (the sourced value)
-    gives a thigh element 20 kN/m, so the 20-30 thigh elements that carry a crash load give
-    390-590 kN/m (crash_contacts_and_pulses.md section 1.1: 10-30 kN/m on the foam's plateau,
-    then a rise to 200-500 kN/m, the pan or frame; the published cushion's 39 kN/m over all 60
-    elements is the plateau).  0 = no progressive term (``hardin2004``; v0 has the plate of
-    ``seat_bottoming_ratio`` instead)."""
+    seat_densified_ratio: float = 30.0
+    """[default added, issue 24] Added stiffness of a seat element at ``seat_material_depth`` as
+    a multiple of its cushion stiffness: 20 kN/m on a thigh element, so the 20-30 thigh
+    elements that carry a crash load give 390-590 kN/m (crash_contacts_and_pulses.md section
+    1.1: 10-30 kN/m on the foam's plateau, then a rise to 200-500 kN/m, the pan or frame; the
+    published cushion's 39 kN/m over all 60 elements is the plateau).  0 = no progressive term
+    (``hardin2004``; v0 has the plate of ``seat_bottoming_ratio`` instead)."""
     seat_densification_damping: float = 1.0
-    """[issue 24] Hunt-Crossley damping (s/m) of the seat's progressive term: a
+    """[default added, issue 24] Hunt-Crossley damping (s/m) of the seat's progressive term: a
     50-90 % loss at 0.5-1 m/s, PU foam's 50-80 % hysteresis (crash_contacts_and_pulses.md
     section 1.1)."""
     seat_front_face_depth: float = 0.04
@@ -289,12 +297,11 @@ class ContactParams:
     pan's front edge line than to its top, meets the front face (pushed forward along the pan)
     instead of the top.  As a half-plane the top caught a lower back that had slid forward past
     the front edge 0.15 m deep when it came back, and the bottomed cushion threw the body out
-    of the seat with meganewtons.  The depth must lie beyond every contact from above: 0.04 m
-    lies beyond the 38 mm that the stiff plate of ``seat_bottoming_ratio`` allows; with the
-    progressive law it must lie beyond ``seat_material_depth`` (0.12 m).  The price is a
-    jump where the two regions meet at this depth: a point that rises inside the face region
-    through it meets the top's law at that depth at once.  0 = the publication's line segment
-    (no front face)."""
+    of the seat with meganewtons.  Only the front corner is affected (deeper than this and
+    nearer the edge's line than the top), where the cushion's front rounds off; a point that
+    re-enters there from the front meets the face, not the bottomed top.  The price is a jump
+    where the two regions meet: a point that rises inside the face region through this depth
+    meets the top's law there at once.  0 = the publication's line segment (no front face)."""
     trunk_points: tuple[tuple[float, float], ...] = ((0.14, 0.15), (0.14, 0.25), (0.13, 0.35))
     """[default added, SPEC section 10] Anterior HAT points (HAT frame, m) of the trunk-thigh
     contact that keeps the torso from passing through the thighs (restraints.md section 6)."""
@@ -316,8 +323,8 @@ class ContactParams:
     k e (1 + (e / w)^2) (w = ``brake_env.simulator.derivative.TRUNK_STOP_WIDTH``, 0.02 m), so
     that the compressed abdomen stiffens toward bone-on-bone contact instead of letting any
     force drive the trunk through (restraints.md gives only the linear term)."""
-    pedal_pad: bool = False
-    """[issue 24; off until its calibration] The right foot brakes on a pedal pad
+    pedal_pad: bool = True
+    """[default added, issue 24] The right foot brakes on a pedal pad
     (``cabin.pedal_along``, ``cabin.pedal_standoff``, ``cabin.pedal_pad_length``) whose face
     meets the sole flat, :func:`brake_env.model.contacts.pedal_contact`; the pedal force BF is
     the pad's force, and the toepan still stops the right foot's elements (the footwell).
@@ -350,9 +357,10 @@ class ContactParams:
     wheel_rim_stiffness: float = 400e3
     """Wheel rim stiffness (N/m) beyond ``wheel_rim_depth`` (restraints.md section 6)."""
     friction: float = 1.0
-    friction_velocity: float = 0.210
+    friction_velocity: float = 0.075
     """[default -> calibrated] Regularisation velocity v0 of the friction law (m/s); SPEC
-    section 4's default 0.05, calibrated (experiments/calibration) against Table 2."""
+    section 4's default 0.05, calibrated (experiments/calibration; round 5 of issue 24, v0's
+    round 4: 0.210)."""
     velocity_smoothing: float = 1e-3
     """Velocity (m/s) below which |p_dot|^e of the foot damping is replaced by its tangent-matched
     odd polynomial; keeps the law Lipschitz (stiff integrators need it) while changing the force by
@@ -414,8 +422,11 @@ class BeltParams:
 
 
 _SEAT_PAN_RISE = (0.48, 0.12)
-_KNEE_BOLSTER = ((0.027, 0.45), (-0.031, 0.642))
-_STEERING_WHEEL = ((-0.473, 0.511), (-0.304, 0.873))
+_KNEE_BOLSTER = ((-0.068, 0.381), (-0.126, 0.573))
+_STEERING_WHEEL = ((-0.578, 0.403), (-0.409, 0.765))
+# Both placed relative to the relaxed driver (the docstrings below); when the cabin was
+# recalibrated (issue 24) they moved with the relaxed driver's knee front and chest point
+# (v0: ((0.027, 0.45), (-0.031, 0.642)) and ((-0.473, 0.511), (-0.304, 0.873))).
 _SEAT_BACK_RISE = (0.275, 0.589)
 
 
@@ -430,42 +441,44 @@ class CabinParams:
     (25.03 deg) and toepan angle (45 deg) the numbers reproduce its segments: floorpan
     (-0.60, 0)-(0, 0), toepan to (0.30, 0.30), seat pan to (-0.40, 0.29), seat back to
     (-1.155, 0.759).  The defaults are calibrated (SPEC section 10,
-    experiments/calibration, round 4's best evaluation that keeps the relaxed driver's thighs
-    on the seat pan): the bight at (-0.831, 0.280), the pan at 9.3 deg, the back reclined
-    26.8 deg, the toepan at 52.0 deg.
+    experiments/calibration, round 5 of issue 24, fitted to the braking and the released crash
+    targets together): the bight at (-0.891, 0.212), the pan at 6.2 deg, the back reclined
+    30.6 deg, the toepan at 52.1 deg, the brake pedal's pad 0.169 m up the toepan and 0.020 m
+    in front of it.  v0 (round 4, braking targets only): (-0.831, 0.280), 9.3, 26.8 and
+    52.0 deg, no pad.
     """
 
-    seat_bight: tuple[float, float] = (-0.831, 0.280)
+    seat_bight: tuple[float, float] = (-0.891, 0.212)
     """[default -> calibrated] Seat reference point: where seat pan and seat back meet (m).
     SPEC section 5 has (-0.88, 0.17); calibrated (experiments/calibration) against Table 2."""
-    seat_pan_angle_deg: float = 9.3
+    seat_pan_angle_deg: float = 6.2
     """[default -> calibrated] Seat pan angle above horizontal, nose up (deg); SPEC section 5's
     segment gives 14.04."""
     seat_pan_length: float = math.hypot(*_SEAT_PAN_RISE)
     """Seat pan length from the bight to the front edge (m)."""
-    seat_back_angle_deg: float = 26.8
+    seat_back_angle_deg: float = 30.6
     """[default -> calibrated] Seat back recline from vertical (deg); SPEC section 5's segment
     gives 25.03."""
     seat_back_length: float = math.hypot(*_SEAT_BACK_RISE)
     """Seat back length from the bight upward (m)."""
-    toepan_angle_deg: float = 52.0
+    toepan_angle_deg: float = 52.1
     """[default -> calibrated] Toepan angle above horizontal (deg); SPEC section 5's segment
     gives 45 (without a source: the Taurus's is not public)."""
     toepan_length: float = 0.30 * math.sqrt(2.0)
     floorpan_length: float = 0.60
     """Floorpan length rearward of the junction (m)."""
-    pedal_along: float = 0.15
-    """[issue 24; to be calibrated] Where the fully depressed brake pedal's pad sits:
-    its distance (m) up the toepan from the junction.  The pad meets the ball of the foot,
-    about 200 mm along the shoe plane from the heel point (SAE J4004's BOFRP;
-    crash_contacts_and_pulses.md section 3)."""
-    pedal_standoff: float = 0.02
-    """[issue 24; to be calibrated] The fully depressed pad's face in front of the
-    toepan, along its normal (m): the pad's thickness and the carpet ("the brake pedal was
-    fully depressed to the toepan surface": the pedal at the end of its travel, its pad on
-    the toepan)."""
+    pedal_along: float = 0.169
+    """[default added, issue 24; calibrated, range 0-0.25 m] Where the fully depressed brake
+    pedal's pad sits: its distance (m) up the toepan from the junction.  The pad meets the
+    ball of the foot, about 200 mm along the shoe plane from the heel point (SAE J4004's
+    BOFRP; crash_contacts_and_pulses.md section 3)."""
+    pedal_standoff: float = 0.020
+    """[default added, issue 24; calibrated, range 0-0.06 m] The fully depressed pad's face in
+    front of the toepan, along its normal (m): the pad's thickness and the carpet ("the brake
+    pedal was fully depressed to the toepan surface": the pedal at the end of its travel, its
+    pad on the toepan)."""
     pedal_pad_length: float = 0.07
-    """[issue 24] Length of the pad along the sole (m; pads are about 60-80 mm,
+    """[default added, issue 24] Length of the pad along the sole (m; pads are about 60-80 mm,
     crash_contacts_and_pulses.md section 3): the pad acts as many forefoot elements' law as
     its length covers."""
     junction_margin: float = 0.05
@@ -675,8 +688,9 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 
 - ``default``: the publication's belt stiffness (15 % and 100 % elongation at 11,120 N) with
   webbing hysteresis and damping, the shoulder belt's resultant at mid-sternum, the trunk-thigh
-  contact, a shoulder-blade back element and seat cushions that bottom out beyond their 2 cm
-  travel (SPEC section 10).
+  contact, a shoulder-blade back element, and seat cushions and feet whose published laws
+  stiffen progressively beyond their range, the foam and the heel pad bottoming out (SPEC
+  section 10, issue 24).
 - ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
   linear seat cushions without bottoming or front face, the published foot law at every depth,
   two back elements (SPEC section 4).

@@ -32,6 +32,15 @@ ENV_IDS = tuple(ENV_VERSIONS)
 ``BrakeCrash-v1``."""
 
 
+def env_name(env_id: str) -> str:
+    """The environment an id names, without its version: ``"BrakePosture"`` or
+    ``"BrakeCrash"`` (ValueError for an id of :data:`ENV_IDS`' families it is not)."""
+    name = env_id.rsplit("-", 1)[0]
+    if env_id not in ENV_VERSIONS:
+        raise ValueError(f"unknown environment id {env_id!r}; the ids are {', '.join(ENV_IDS)}")
+    return name
+
+
 def register_envs() -> None:
     """Register every id of :data:`ENV_IDS` with gymnasium, skipping ids that are already
     registered.

@@ -1,6 +1,7 @@
 """An independent model of the driver for the tests: forward kinematics written from SPEC
 sections 0-1, the cabin's surfaces from its own numbers (SPEC sections 5 and 10), the contact
-laws of SPEC section 4 (and the cushion's bottoming of section 10) and the published friction,
+laws of SPEC section 4 (and the seat's and the feet's progressive terms beyond their range,
+issue 24) and the published friction,
 none of them taken from the code under test.  The calibrated numbers (cabin, back-point depth,
 friction v0) are read from the defaults; every law and published coefficient is written out.
 Used by ``test_seated.py`` (the relaxed posture) and ``test_mechanics_by_hand.py`` (the crash
@@ -123,11 +124,12 @@ def penetration(point, name):
 
 
 def contact_elements():
-    """(segment, lx, ly, law, surfaces) from the SPEC section 4 layout."""
+    """(segment, lx, ly, law, surfaces) from the SPEC section 4 layout (the foot regions'
+    placement read from the defaults: calibrated, issue 24)."""
     out = []
     span = TOE[0] - HEEL[0]
     for seg in (3, 6):
-        for start, end, count in ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 1.0, 8)):
+        for start, end, count in CONTACTS.foot_regions:
             for k in range(count):
                 x = HEEL[0] + span * (start + (end - start) * (k + 0.5) / count)
                 out.append((seg, x, PLANTAR, "foot", FOOT_SURFACES))
@@ -157,32 +159,54 @@ def smooth_signed_power(v, e, vs=1e-3):
     return math.copysign(value, v) if v != 0 else 0.0
 
 
-CUSHION_TRAVEL = 0.020
-BOTTOMING_RATIO = 1000.0
-BOTTOMING_WIDTH = 0.003
+SEAT_TERM = (0.020, 0.095, 30.0, 1.0)
+"""The seat's progressive term (issue 24): from the 20 mm cushion travel to the 95 mm of foam and
+buttock tissue, added stiffness rising to 30 times the cushion's, Hunt-Crossley damping 1 s/m."""
+FOOT_TERM = (0.010, 0.020, 1.0e6, 1.0)
+"""The foot's (issue 24): from the published law's 10 mm to the 20 mm heel pad and sole, rising
+to 1e6 N/m per element, Hunt-Crossley damping 1 s/m."""
 
 
-def bottomed_cushion(k, c, p, p_dot):
-    """What a seat cushion adds beyond its 20 mm travel (SPEC section 10): stiffness ratio x k
-    and damping sqrt(ratio) x c, phased in linearly over the first 3 mm of excess (so the
-    force's slope and the damping rise from zero there)."""
-    excess = p - CUSHION_TRAVEL
+def progressive(p, p_dot, onset, depth, stiffness, damping):
+    """Added force beyond ``onset``: its stiffness rises as ((p - onset) / (depth - onset))^2 to
+    ``stiffness`` at ``depth`` and stays there; the elastic force is that stiffness integrated
+    from the onset, times (1 + damping p_dot)."""
+    e = p - onset
+    if e <= 0.0:
+        return 0.0
+    span = depth - onset
+    if e < span:
+        elastic = stiffness * e**3 / (3.0 * span**2)
+    else:
+        elastic = stiffness * (span / 3.0 + (e - span))
+    return elastic * (1.0 + damping * p_dot)
+
+
+BONE_ON_PAN = (0.095, 300.0, 0.003)
+"""Beyond the seat's material (95 mm) the occupant's bone meets the pan: stiffness 300 x the
+cushion's and damping sqrt(300) x its damping, phased in linearly over the first 3 mm."""
+
+
+def bone_on_pan(k, c, p, p_dot):
+    depth, ratio, width = BONE_ON_PAN
+    excess = p - depth
     if excess <= 0.0:
         return 0.0
-    share = min(excess / BOTTOMING_WIDTH, 1.0)
-    stiff = BOTTOMING_RATIO * k
-    spring = (0.5 * stiff * excess * share if share < 1.0
-              else stiff * (excess - 0.5 * BOTTOMING_WIDTH))
-    return spring + math.sqrt(BOTTOMING_RATIO) * c * share * p_dot
+    share = min(excess / width, 1.0)
+    stiff = ratio * k
+    spring = 0.5 * stiff * excess * share if share < 1.0 else stiff * (excess - 0.5 * width)
+    return spring + math.sqrt(ratio) * c * share * p_dot
 
 
 def normal_law(law, p, p_dot):
     if law == "foot":
-        f = 8839 * p**1.066 + 376.8 * p**0.4456 * smooth_signed_power(p_dot, 0.3896)
-    elif law == "thigh":
-        f = 657.12 * p + 57.92 * p_dot + bottomed_cushion(657.12, 57.92, p, p_dot)
+        f = (8839 * p**1.066 + 376.8 * p**0.4456 * smooth_signed_power(p_dot, 0.3896)
+             + progressive(p, p_dot, *FOOT_TERM))
     else:
-        f = 19715.0 * p + 1737.5 * p_dot + bottomed_cushion(19715.0, 1737.5, p, p_dot)
+        k, c = (657.12, 57.92) if law == "thigh" else (19715.0, 1737.5)
+        onset, depth, ratio, damping = SEAT_TERM
+        f = (k * p + c * p_dot + progressive(p, p_dot, onset, depth, ratio * k, damping)
+             + bone_on_pan(k, c, p, p_dot))
     return max(f, 0.0)
 
 
@@ -208,17 +232,48 @@ def element_forces(y):
                 vt = vel @ t
                 force = fn * n - FRICTION * fn * vt / math.sqrt(vt**2 + FRICTION_V0**2) * t
             yield seg, lx, ly, law, name, (p if inside else -1.0), force
+    if CONTACTS.pedal_pad:
+        yield pedal_pad_force(q, qd)
+
+
+def pedal_point():
+    """The pedal pad (issue 24): ``pedal_along`` up the toepan line from the junction and
+    ``pedal_standoff`` in front of it along the toepan's normal (m)."""
+    a, t, n, _ = surface_frame("toepan")
+    return a + CABIN.pedal_along * t + CABIN.pedal_standoff * n
+
+
+def pedal_pad_force(q, qd):
+    """The pad against the right foot's sole, as an element row of :func:`element_forces`
+    (segment 3, the sole point over the pad, law "pedal", surface "pedal"): the pad point's
+    height above the sole line, in the foot's frame, is the penetration; the force is the foot
+    law times the forefoot elements the pad's length covers, along the foot's normal, with
+    friction against the sole point's slip along the sole."""
+    phi, origin = segment_frames(q)
+    c, s = math.cos(phi[3]), math.sin(phi[3])
+    x_axis, y_axis = np.array([c, s]), np.array([-s, c])
+    d = pedal_point() - origin[3]
+    along, p = d @ x_axis, d @ y_axis - PLANTAR
+    if not (0.0 < p <= -PLANTAR and HEEL[0] <= along <= TOE[0]):
+        return 3, along, PLANTAR, "pedal", "pedal", -1.0, np.zeros(2)
+    start, end, count = CONTACTS.foot_regions[-1]
+    scale = CABIN.pedal_pad_length / ((end - start) * (TOE[0] - HEEL[0]) / count)
+    vel = point_velocity(q, qd, 3, along, PLANTAR)
+    fn = scale * normal_law("foot", p, -(vel @ y_axis))
+    vt = vel @ x_axis
+    force = fn * y_axis - FRICTION * fn * vt / math.sqrt(vt**2 + FRICTION_V0**2) * x_axis
+    return 3, along, PLANTAR, "pedal", "pedal", p, force
 
 
 def external_forces(y):
     """Sum of contact forces (normal + friction) by the SPEC laws, per surface, the normal
     force under each foot, and per-element penetrations (segment, law, surface, p)."""
-    totals = {name: np.zeros(2) for name in SURFACES}
+    totals = {name: np.zeros(2) for name in (*SURFACES, "pedal")}
     per_foot = {3: 0.0, 6: 0.0}
     pens = []
     for seg, _, _, law, name, p, force in element_forces(y):
         pens.append((seg, law, name, p))
         totals[name] += force
-        if seg in per_foot and p > 0:
+        if seg in per_foot and p > 0 and name != "pedal":
             per_foot[seg] += force @ surface_frame(name)[2]
     return totals, per_foot, pens

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from agents import braking_limits as bl
+from brake_env.presets import version_defaults
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -68,10 +69,12 @@ def test_heel_law_forces_by_hand():
 
 
 def test_fully_stimulated_triceps_shortens_into_the_flat_of_its_force_length_curve():
-    """The mechanism the report states: with every muscle at 1, the triceps' CE ends far below
-    its optimal length and the Achilles force far below the triceps' 5.5 kN; the least-effort
-    driver's stays near its optimum."""
-    rows = bl.achilles_states({"all": [1.0] * 6, "light": [0.05, 0.005, 0.02, 0.28, 0.01, 0.08]})
+    """The mechanism the report states, on the model it was stated for (v0: the toepan is the
+    pedal): with every muscle at 1, the triceps' CE ends far below its optimal length and the
+    Achilles force far below the triceps' 5.5 kN; the least-effort driver's stays near its
+    optimum."""
+    rows = bl.achilles_states({"all": [1.0] * 6, "light": [0.05, 0.005, 0.02, 0.28, 0.01, 0.08]},
+                              params=version_defaults("v0"))
     rows = rows.set_index("stimulation")
     assert rows.loc["all", "soleus_length"] < 0.3
     assert rows.loc["all", "achilles_force"] < 1500.0

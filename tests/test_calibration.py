@@ -16,6 +16,7 @@ import pytest
 
 from agents import calibration as cal
 from brake_env.params import ModelParams
+from brake_env.presets import version_defaults
 
 
 def test_objective_terms_by_hand():
@@ -163,22 +164,23 @@ def test_held_out_check_uses_the_runs_own_free_parameters(tmp_path):
 def test_seated_fit_check_takes_the_best_evaluation_that_keeps_the_thighs_on_the_pan(tmp_path):
     """``check_candidate.py --seated-fit``: of two evaluations, the better one (round 4's best,
     whose flatter pan leaves 14 of each thigh's 30 elements on it at rest) fails the seated fit,
-    so the check takes the other (today's defaults, round 4's best evaluation with the seated
-    fit, 16 of 30)."""
+    so the check takes the other (v0's defaults, round 4's best evaluation with the seated fit,
+    16 of 30), both on v0's model."""
     root = Path(__file__).resolve().parents[1]
     result = json.loads((root / "experiments/calibration/run4/result.json").read_text())
     free = cal.free_parameters_named(result["settings"]["free"])
-    defaults = {p.name: p.read(ModelParams()) for p in free}
+    defaults = {p.name: p.read(version_defaults("v0")) for p in free}
     history = pd.DataFrame([{**result["values"], "objective": 0.5}, {**defaults, "objective": 0.9}])
     history.to_csv(tmp_path / "history.csv", index=False)
     (tmp_path / "result.json").write_text(json.dumps(result))
     subprocess.run([sys.executable, str(root / "experiments/calibration/check_candidate.py"),
-                    str(tmp_path), "--n", "12", "--seeds", "5", "--seated-fit"],
+                    str(tmp_path), "--n", "12", "--seeds", "5", "--seated-fit", "--version",
+                    "v0"],
                    check=True, cwd=root, capture_output=True, text=True)
     out = json.loads((tmp_path / "check_seated_fit.json").read_text())
     assert out["selection"]["rank"] == 2 and out["selection"]["objective"] == 0.9
     assert out["selection"]["thigh_elements_on_seat_pan"] == [16, 16]
     assert out["values"] == pytest.approx(defaults)
     assert not (tmp_path / "check.json").exists()
-    best = cal.params_for([result["values"][p.name] for p in free], free=free)
+    best = cal.params_for([result["values"][p.name] for p in free], version_defaults("v0"), free)
     assert max(cal.thighs_on_seat_pan(best)) < cal.MIN_THIGH_CONTACT

@@ -94,18 +94,19 @@ def test_simulate_table_and_plot(tmp_path, capsys):
 
 
 def test_simulate_table_gives_no_time_for_a_force_never_loaded(capsys):
-    """Full stimulation stands on the toes: the rearfoot never touches, so F_RF has no peak and
-    no peak time (its stored time is 0), while the loaded forces print theirs."""
-    result = simulate_trial([1.0] * 6)
+    """The calf muscles alone stand the driver on the toes: the rearfoot never touches, so F_RF
+    has no peak and no peak time (its stored time is 0), while the loaded forces print theirs."""
+    calves = ["0", "0", "0", "0", "1", "1"]
+    result = simulate_trial([float(u) for u in calves])
     assert result.peaks["F_RF"] == 0.0 and result.peaks["F_AJ"] > 0.0
-    assert main(["simulate", "--stimulation", *["1"] * 6]) == 0
+    assert main(["simulate", "--stimulation", *calves]) == 0
     crash = capsys.readouterr().out.split("Crash peaks")[1].splitlines()
     f_rf = next(line for line in crash if "F_RF" in line)
     f_aj = next(line for line in crash if "F_AJ" in line)
     assert f_rf.endswith("never loaded") and " ms" not in f_rf
     assert " ms" in f_aj and "never loaded" not in f_aj
     # ... and the JSON has no time for it either (null), but one for a loaded force.
-    assert main(["simulate", "--stimulation", *["1"] * 6, "--json"]) == 0
+    assert main(["simulate", "--stimulation", *calves, "--json"]) == 0
     peaks = json.loads(capsys.readouterr().out)["peaks"]
     assert peaks["F_RF"] == 0.0 and peaks["t_F_RF"] is None
     assert peaks["F_AJ"] > 0.0 and peaks["t_F_AJ"] > 0.0

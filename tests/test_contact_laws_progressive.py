@@ -31,14 +31,12 @@ from brake_env.model.contacts import (
     surface_contact,
 )
 from brake_env.params import ModelParams
+from brake_env.presets import version_defaults
 
 FOOT = (8839.0, 1.066, 376.8, 0.4456, 0.3896)
 THIGH = (657.12, 57.92)
 V0 = 0.05
 V_SMOOTH = 1e-3
-SOURCED = {"seat_densified_ratio": 30.0, "foot_bottomed_stiffness": 1.0e6,
-           "seat_bottoming_ratio": 0.0, "seat_front_face_depth": 0.12}
-"""The sourced values of the progressive terms (params.py's docstrings), switched on."""
 
 
 def published_foot(p, p_dot):
@@ -141,9 +139,9 @@ def test_a_load_unload_cycle_dissipates(law, params, term):
 
 
 def test_the_element_table_carries_the_terms_only_where_they_are_on():
-    off = element_table(ModelParams())
-    assert np.all(off[:, EL_PROGRESSIVE_STIFFNESS] == 0.0)
-    on = element_table(ModelParams().replace(contacts=SOURCED))
+    for off in (version_defaults("v0"), ModelParams().with_restraints("hardin2004")):
+        assert np.all(element_table(off)[:, EL_PROGRESSIVE_STIFFNESS] == 0.0)
+    on = element_table(ModelParams())
     c = ModelParams().contacts
     foot = on[:, EL_LAW] == LAW_FOOT
     assert np.all(on[foot, EL_PROGRESSIVE_STIFFNESS] == 1.0e6)
@@ -243,3 +241,36 @@ def test_the_pads_damping_coefficients_match_finite_differences():
     dt = (force(v + h * np.array([tx, ty])) - force(v - h * np.array([tx, ty]))) / (2 * h)
     assert -(dn @ np.array([nx, ny])) == pytest.approx(c_n, rel=1e-5)
     assert -(dt @ np.array([tx, ty])) == pytest.approx(c_t, rel=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------
+# the corner stimulations crash inside the materials
+
+CORNERS = [np.zeros(6), np.ones(6), *np.eye(6)]
+"""All muscles at their floor, all at 1, and each alone at 1 (issue 24's corner stimulations)."""
+
+
+SEAT_MATERIAL_MAX = 0.080 + 0.025
+"""The thickest seat material the sources give (m): 80 mm of foam under the hip and up to 25 mm
+of buttock tissue left to compress (crash_contacts_and_pulses.md sections 1.1-1.2); the seat
+law's ``seat_material_depth`` (95 mm, with 15 mm of tissue) is its nominal depth."""
+
+
+def test_the_corner_stimulations_crash_with_plausible_seat_force_and_depths():
+    """Seat force under 25 kN and no element deeper than the material it compresses (seat:
+    foam and tissue; foot: heel pad and sole; params.py gives each thickness and its source)
+    for every corner stimulation, on the defaults (v0's plate put up to 376 kN on the body).
+    The hip extensors alone press a thigh element 1.6-3.3 mm past the seat's nominal 95 mm,
+    into the bone-on-pan stop, still inside the thickest sourced material."""
+    from brake_env.simulator.trial import simulate_trials
+
+    params = ModelParams()
+    trials = simulate_trials(np.array(CORNERS), params=params, crash="always")
+    assert trials["crashed"].all() and not trials["unstable"].any()
+    c = params.contacts
+    assert (trials["seat_force"] < 25e3).all(), trials["seat_force"].tolist()
+    assert (trials["seat_penetration"] <= SEAT_MATERIAL_MAX).all(), (
+        trials["seat_penetration"].tolist())
+    assert (trials["seat_penetration"] <= c.seat_material_depth).sum() >= 6
+    assert (trials["foot_penetration"] <= c.foot_material_depth).all(), (
+        trials["foot_penetration"].tolist())

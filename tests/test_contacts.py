@@ -228,8 +228,8 @@ def test_contact_inside_extent_edges():
 def test_sloped_toepan_contact():
     params = ModelParams()
     surfaces = surface_table(params)
-    a = math.radians(52.0)                      # the calibrated toepan angle
-    assert params.cabin.toepan_angle_deg == 52.0
+    a = math.radians(52.1)                      # the calibrated toepan angle (issue 24)
+    assert params.cabin.toepan_angle_deg == 52.1
     n = np.array([-math.sin(a), math.cos(a)])   # toepan normal, into the cabin (up and rearward)
     t = np.array([math.cos(a), math.sin(a)])    # toepan tangent, up the slope
     k, c = 657.12, 57.92
@@ -255,10 +255,10 @@ def test_surface_table_hand_values():
     # the floorpan's end and the toepan's start meet at (0, 0): both act 0.05 m past it (SPEC
     # section 5's floorpan and toepan length; the toepan's angle is calibrated, SPEC: 45 deg)
     assert (cab.floorpan_length, cab.toepan_angle_deg, cab.toepan_length) == pytest.approx(
-        (0.60, 52.0, 0.3 * R2), rel=1e-15)
+        (0.60, 52.1, 0.3 * R2), rel=1e-15)
     assert s[FLOORPAN] == pytest.approx([-0.6, 0.0, 1.0, 0.0, 0.6, 0.0, 1.0, 0.0, 0.05, 0.0],
                                         abs=1e-15)
-    c52, s52 = math.cos(math.radians(52.0)), math.sin(math.radians(52.0))
+    c52, s52 = math.cos(math.radians(52.1)), math.sin(math.radians(52.1))
     assert s[TOEPAN] == pytest.approx([0.0, 0.0, c52, s52, 0.3 * R2, -s52, c52,
                                        0.05, 0.0, 0.0], rel=1e-14, abs=1e-15)
     # only the seat pan is the top of a block with a front face, 4 cm down
@@ -273,8 +273,8 @@ def test_surface_table_hand_values():
     bx, by = cab.seat_bight
     length = math.hypot(0.48, 0.12)
     assert cab.seat_pan_length == pytest.approx(length, rel=1e-15)
-    assert cab.seat_pan_angle_deg == 9.3                           # calibrated (SPEC: 14.04)
-    c9, s9 = math.cos(math.radians(9.3)), math.sin(math.radians(9.3))
+    assert cab.seat_pan_angle_deg == 6.2                           # calibrated (SPEC: 14.04)
+    c9, s9 = math.cos(math.radians(6.2)), math.sin(math.radians(6.2))
     assert s[SEAT_PAN, :7] == pytest.approx([bx, by, c9, s9, length, -s9, c9], rel=1e-13)
     assert math.degrees(math.atan2(0.12, 0.48)) == pytest.approx(14.0, abs=0.05)
     # seat back: top end rearward and up of the bight by its length at the (calibrated) recline
@@ -307,9 +307,9 @@ def test_no_gap_in_the_floor_toepan_corner():
 
 def test_heel_distance_to_the_toepan():
     surfaces = surface_table(ModelParams())
-    # the calibrated 52 deg toepan through the origin: its x at height y is y / tan(52 deg),
-    # so HD = y / tan(52 deg) - x
-    cot = 1.0 / math.tan(math.radians(52.0))
+    # the calibrated 52.1 deg toepan through the origin: its x at height y is y / tan(52.1 deg),
+    # so HD = y / tan(52.1 deg) - x
+    cot = 1.0 / math.tan(math.radians(52.1))
     assert toepan_heel_distance(-0.1, 0.02, surfaces) == pytest.approx(0.02 * cot + 0.1,
                                                                        rel=1e-14)
     assert toepan_heel_distance(-0.25, 0.0, surfaces) == pytest.approx(0.25, rel=1e-14)
@@ -436,9 +436,10 @@ def test_element_layout():
         assert np.sum(frac > 0.6) == 8
         assert frac[0] > 0.0 and frac[-1] < 1.0
         # centres of equal sub-intervals of each region
+        # (the forefoot ends at 0.95 of the heel-to-toe line: calibrated, issue 24)
         expected = np.concatenate([0.3 * (np.arange(8) + 0.5) / 8,
                                    0.3 + 0.3 * (np.arange(6) + 0.5) / 6,
-                                   0.6 + 0.4 * (np.arange(8) + 0.5) / 8])
+                                   0.6 + 0.35 * (np.arange(8) + 0.5) / 8])
         assert frac == pytest.approx(expected, abs=1e-12)
     rear = el[el[:, EL_GROUP] == GROUP_RIGHT_REARFOOT]
     assert len(rear) == 8
@@ -464,10 +465,10 @@ def test_element_layout():
     # L5 and T4 at the calibrated back-contact depth (SPEC section 10; SPEC section 4 had
     # (-0.09, 0.08), (-0.10, 0.40)), the published back stiffness and damping, against the seat
     # back and the seat pan (a reclining trunk lies on the seat, it does not pass under it);
-    # the shoulder-blade element 0.48 m up, on the L5-T4 line (x = -0.194 - 0.01 * 0.40 / 0.32
-    # = -0.2065 there) and 1 cm in front of it
-    assert sorted(map(tuple, hat[:2, [EL_LX, EL_LY]])) == [(-0.204, 0.40), (-0.194, 0.08)]
-    assert hat[2, EL_LX] == pytest.approx(-0.1965, rel=1e-12) and hat[2, EL_LY] == 0.48
+    # the shoulder-blade element 0.48 m up, on the L5-T4 line (x = -0.156 - 0.01 * 0.40 / 0.32
+    # = -0.1685 there) and 1 cm in front of it
+    assert sorted(map(tuple, hat[:2, [EL_LX, EL_LY]])) == [(-0.166, 0.40), (-0.156, 0.08)]
+    assert hat[2, EL_LX] == pytest.approx(-0.1585, rel=1e-12) and hat[2, EL_LY] == 0.48
     publication = element_table(params.with_restraints("hardin2004"))
     assert (publication[:, EL_SEG] == SEG_HAT).sum() == 2
     assert np.all(hat[:, EL_P1] == 19715.0) and np.all(hat[:, EL_P2] == 1737.5)

@@ -62,6 +62,7 @@ def test_publication_params_are_specs_cabin_and_the_hardin2004_restraints():
     # SPEC sections 2 and 4
     assert p.contacts.back_points == ((-0.09, 0.08), (-0.10, 0.40))
     assert p.contacts.friction_velocity == 0.05 and p.muscles.ankle_reference_deg == 90.0
+    assert p.contacts.foot_regions == ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 1.0, 8))
     for group, values in RESTRAINT_PRESETS["hardin2004"].items():
         for name, value in values.items():
             assert getattr(getattr(p, group), name) == value, (group, name)

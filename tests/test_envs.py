@@ -1,4 +1,4 @@
-"""BrakePosture-v0 and BrakeCrash-v0: API conformance, determinism, pickling, rewards, physics
+"""BrakePosture-v1 and BrakeCrash-v1: API conformance, determinism, pickling, rewards, physics
 hooks (neural delay, impact, instability) and the equality with simulate_trial."""
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import brake_env.envs  # noqa: F401  (registers the environments)
 from brake_env.envs.crash import BrakeCrashEnv
 from brake_env.envs.posture import BrakePostureEnv
 from brake_env.params import ModelParams
+from brake_env.presets import version_defaults
 from brake_env.simulator.derivative import (
     D_F_AJ,
     D_F_AT,
@@ -64,7 +65,7 @@ def run_crash(env: gym.Env, policy, seed: int = 0, options: dict | None = None,
     raise AssertionError("episode did not end")
 
 
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_gymnasium_check_env_passes_without_warnings(env_id):
     from gymnasium.utils.env_checker import check_env
 
@@ -74,7 +75,7 @@ def test_gymnasium_check_env_passes_without_warnings(env_id):
         check_env(env)
 
 
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_sb3_check_env_passes_without_warnings(env_id):
     from stable_baselines3.common.env_checker import check_env
 
@@ -84,7 +85,7 @@ def test_sb3_check_env_passes_without_warnings(env_id):
         check_env(env, warn=True)
 
 
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_spaces_are_float32_finite_and_documented(env_id):
     env = gym.make(env_id).unwrapped
     assert env.action_space == gym.spaces.Box(-1, 1, (6,), np.float32)
@@ -100,12 +101,12 @@ def test_spaces_are_float32_finite_and_documented(env_id):
 
 
 def test_registration_on_import_brake_env():
-    assert "BrakePosture-v0" in gym.registry and "BrakeCrash-v0" in gym.registry
-    assert gym.registry["BrakeCrash-v0"].vector_entry_point is not None
+    assert "BrakePosture-v1" in gym.registry and "BrakeCrash-v1" in gym.registry
+    assert gym.registry["BrakeCrash-v1"].vector_entry_point is not None
 
 
 def test_posture_step_equals_simulate_trial_bitwise():
-    env = gym.make("BrakePosture-v0").unwrapped
+    env = gym.make("BrakePosture-v1").unwrapped
     for u in (BRAKE, np.array([0.2, 0.1, 0.1, 0.6, 0.3, 0.3]), np.zeros(6)):
         env.reset(seed=1)
         _, reward, term, trunc, info = env.step(to_action(u))
@@ -129,7 +130,7 @@ def test_posture_step_equals_simulate_trial_bitwise():
 
 
 def test_posture_raw_stimulation_box_equals_simulate_trial():
-    env = gym.make("BrakePosture-v0", raw_stimulation=True).unwrapped
+    env = gym.make("BrakePosture-v1", raw_stimulation=True).unwrapped
     env.reset(seed=0)
     u = np.array([0.3, 0.05, 0.2, 0.5, 0.4, 0.1], dtype=np.float32)
     _, _, _, _, info = env.step(u)
@@ -139,6 +140,7 @@ def test_posture_raw_stimulation_box_equals_simulate_trial():
 
 
 def test_posture_not_braking_is_worse_than_braking():
+    # on v0: the stimulations below were chosen for its postures (the reward is every version's)
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)
     _, r_none, _, _, info_none = env.step(to_action(np.zeros(6)))
@@ -158,7 +160,8 @@ def test_posture_not_braking_is_worse_than_braking():
 def test_posture_penalises_heel_distance_and_overbraking():
     """The posture and braking penalties written out (SPEC section 7 limits, BrakePosture-v0
     docstring): -5 (1 + e) per violated criterion, e = distance outside 0-0.30 m / 0.05 m for
-    HD or (BF - 1200 N) / BW; braking -10 max(0, 400 N - BF) / BW."""
+    HD or (BF - 1200 N) / BW; braking -10 max(0, 400 N - BF) / BW.  On v0, whose postures the
+    stimulations were chosen for (the rewards are every version's)."""
     bw = 76.6 * 9.81
     env = gym.make("BrakePosture-v0").unwrapped
     env.reset(seed=0)
@@ -171,7 +174,7 @@ def test_posture_penalises_heel_distance_and_overbraking():
     assert info["reward_braking"] == 0.0
     # rectus femoris and soleus hold the heel about 0.18 m from the toepan; with the heel
     # distance limit at 0.10 m (no stimulation reaches 0.30 m in today's cabin) it is too far
-    short = ModelParams().replace(protocol={"max_heel_distance": 0.10})
+    short = version_defaults("v0").replace(protocol={"max_heel_distance": 0.10})
     limited = gym.make("BrakePosture-v0", params=short).unwrapped
     limited.reset(seed=0)
     _, _, _, _, info = limited.step(to_action(np.array([0, 0, 1, 0, 0, 0.5])))
@@ -197,12 +200,12 @@ def test_posture_penalises_heel_distance_and_overbraking():
 
 
 def test_posture_context_constant_randomized_and_pinned():
-    env = gym.make("BrakePosture-v0").unwrapped
+    env = gym.make("BrakePosture-v1").unwrapped
     o1, _ = env.reset(seed=0)
     o2, _ = env.reset(seed=5)
     assert np.array_equal(o1, o2)
     np.testing.assert_allclose(o1, [0.4, 1.0, 1.0], rtol=1e-6)
-    env = gym.make("BrakePosture-v0", randomize_context=True).unwrapped
+    env = gym.make("BrakePosture-v1", randomize_context=True).unwrapped
     obs = np.array([env.reset(seed=s)[0] for s in range(20)])
     assert obs[:, 0].min() >= 0.2 and obs[:, 0].max() <= 0.8
     assert len(np.unique(obs[:, 1])) == 20
@@ -217,7 +220,7 @@ def test_posture_context_constant_randomized_and_pinned():
 
 
 def test_posture_pinned_pulse_matches_simulate_trial_with_that_pulse():
-    env = gym.make("BrakePosture-v0").unwrapped
+    env = gym.make("BrakePosture-v1").unwrapped
     env.reset(seed=0, options={"delta_v": 14.0, "pulse_duration": 0.11})
     _, _, _, _, info = env.step(to_action(BRAKE))
     stim = np.clip((to_action(BRAKE).astype(np.float64) + 1.0) / 2.0, 0.0, 1.0)
@@ -277,7 +280,7 @@ def check_summary_against_the_publication(s: dict, knee_angle_rad: float) -> Non
     np.ones(6),                               # overbraking: large predictions
 ], ids=["brake", "relaxed", "vasti", "full"])
 def test_posture_summary_prediction_and_risks_match_table4_and_kuppa_by_hand(u):
-    env = gym.make("BrakePosture-v0").unwrapped
+    env = gym.make("BrakePosture-v1").unwrapped
     env.reset(seed=0)
     _, _, _, _, info = env.step(to_action(u))
     s = info["summary"]
@@ -286,7 +289,7 @@ def test_posture_summary_prediction_and_risks_match_table4_and_kuppa_by_hand(u):
 
 
 def test_crash_summary_prediction_and_risks_match_table4_and_kuppa_by_hand():
-    env = gym.make("BrakeCrash-v0").unwrapped
+    env = gym.make("BrakeCrash-v1").unwrapped
     _, _, info = run_crash(env, lambda k, o: to_action(BRAKE), seed=0,
                            options={"time_to_impact": 0.8})
     s = info["summary"]
@@ -303,7 +306,7 @@ def test_posture_step_before_reset_raises():
 @pytest.mark.parametrize("bad", [np.full(6, np.nan), np.zeros(5), np.zeros((1, 6)), "brake",
                                  [0, 0, 0, np.inf, 0, 0], ["0.1"] * 6, [True] * 6,
                                  np.zeros(6, complex), None, [0.1, [0.2], 0, 0, 0, 0]])
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_bad_actions_raise_value_error(env_id, bad):
     env = gym.make(env_id).unwrapped
     env.reset(seed=0)
@@ -311,7 +314,7 @@ def test_bad_actions_raise_value_error(env_id, bad):
         env.step(bad)
 
 
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_reset_options_must_be_a_dict(env_id):
     env = gym.make(env_id).unwrapped
     with pytest.raises(ValueError, match=r"reset options must be a dict \(or None\), got \[1, 2\]"):
@@ -319,7 +322,7 @@ def test_reset_options_must_be_a_dict(env_id):
 
 
 def test_crash_determinism_same_seed_same_trajectory():
-    env = gym.make("BrakeCrash-v0").unwrapped
+    env = gym.make("BrakeCrash-v1").unwrapped
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(400, 6)).astype(np.float32)
     a, ra, ia = run_crash(env, lambda k, o: actions[k], seed=7)
@@ -332,14 +335,14 @@ def test_crash_determinism_same_seed_same_trajectory():
     assert len(c) != len(a) or not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
 
 
-@pytest.mark.parametrize("env_id", ["BrakePosture-v0", "BrakeCrash-v0"])
+@pytest.mark.parametrize("env_id", ["BrakePosture-v1", "BrakeCrash-v1"])
 def test_pickled_env_continues_identically(env_id):
     env = gym.make(env_id).unwrapped
     env.reset(seed=3)
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, size=(300, 6)).astype(np.float32)
     steps = 0
-    if env_id == "BrakeCrash-v0":
+    if env_id == "BrakeCrash-v1":
         for k in range(40):
             env.step(actions[k])
         steps = 40
@@ -357,7 +360,7 @@ def test_pickled_env_continues_identically(env_id):
 
 
 def test_crash_episode_reward_sum_equals_weighted_peaks():
-    env = gym.make("BrakeCrash-v0", tracking_weight=0.0, effort_weight=0.0, braking_weight=0.0,
+    env = gym.make("BrakeCrash-v1", tracking_weight=0.0, effort_weight=0.0, braking_weight=0.0,
                    posture_weight=0.0, calcaneal_weight=2.0, ankle_weight=0.5).unwrapped
     _, total, info = run_crash(env, lambda k, o: to_action(BRAKE), seed=0,
                                options={"time_to_impact": 0.6})
@@ -368,6 +371,7 @@ def test_crash_episode_reward_sum_equals_weighted_peaks():
 
 
 def test_crash_pinned_impact_time_and_window_length():
+    # on v0, whose braking the assertions below were written for (the protocol is every version's)
     env = gym.make("BrakeCrash-v0").unwrapped
     obs, info = env.reset(seed=0, options={"time_to_impact": 0.505})
     assert info["time_to_impact"] == 0.505
@@ -394,10 +398,10 @@ def test_crash_pinned_impact_time_and_window_length():
 
 
 def test_crash_impact_time_is_random_in_range():
-    env = gym.make("BrakeCrash-v0").unwrapped
+    env = gym.make("BrakeCrash-v1").unwrapped
     tti = [env.reset(seed=s)[1]["time_to_impact"] for s in range(30)]
     assert 0.5 <= min(tti) and max(tti) <= 1.5 and np.std(tti) > 0.15
-    env = gym.make("BrakeCrash-v0", time_to_impact_range=(0.2, 0.3)).unwrapped
+    env = gym.make("BrakeCrash-v1", time_to_impact_range=(0.2, 0.3)).unwrapped
     assert 0.2 <= env.reset(seed=0)[1]["time_to_impact"] <= 0.3
 
 
@@ -421,7 +425,7 @@ def test_crash_tracking_reward_prefers_the_target_force():
     """Per step before impact, tracking = -5 dt |BF - 400 N| / BW with BF the pedal force at
     the end of the step (written out); summed, braking near the target beats not braking."""
     bw = 76.6 * 9.81
-    env = gym.make("BrakeCrash-v0").unwrapped
+    env = gym.make("BrakeCrash-v1").unwrapped
 
     def tracking(u: np.ndarray) -> float:
         env.reset(seed=0, options={"time_to_impact": 1.0})
@@ -438,7 +442,7 @@ def test_crash_tracking_reward_prefers_the_target_force():
 
 
 def test_crash_not_braking_is_worse_than_braking():
-    env = gym.make("BrakeCrash-v0").unwrapped
+    env = gym.make("BrakeCrash-v1").unwrapped
     _, r_none, i_none = run_crash(env, lambda k, o: to_action(np.zeros(6)), seed=0,
                                   options={"time_to_impact": 1.0})
     _, r_brake, i_brake = run_crash(env, lambda k, o: to_action(BRAKE), seed=0,
@@ -448,18 +452,18 @@ def test_crash_not_braking_is_worse_than_braking():
 
 
 def test_crash_hidden_time_to_impact():
-    env = gym.make("BrakeCrash-v0", observe_time_to_impact=False).unwrapped
+    env = gym.make("BrakeCrash-v1", observe_time_to_impact=False).unwrapped
     assert env.observation_space.shape == (35,)
     assert "time_to_impact" not in env.observation_names
     obs, _ = env.reset(seed=0)
     assert obs.shape == (35,)
-    full = gym.make("BrakeCrash-v0").unwrapped
+    full = gym.make("BrakeCrash-v1").unwrapped
     o2, _ = full.reset(seed=0)
     assert np.array_equal(np.delete(o2, 34), obs)
 
 
 def test_crash_unstable_integration_terminates_with_penalty_and_finite_obs():
-    env = gym.make("BrakeCrash-v0", unstable_penalty=42.0).unwrapped
+    env = gym.make("BrakeCrash-v1", unstable_penalty=42.0).unwrapped
     obs, _ = env.reset(seed=0)
     protocol = env.core.protocol
     # The integrator gives up: "too many steps".
@@ -474,7 +478,7 @@ def test_crash_unstable_integration_terminates_with_penalty_and_finite_obs():
 
 
 def test_posture_unstable_integration_is_flagged():
-    env = gym.make("BrakePosture-v0").unwrapped
+    env = gym.make("BrakePosture-v1").unwrapped
     setup = env.core.scenario.setup
     env.core.scenario.setup = dataclasses.replace(setup, protocol=setup.protocol._replace(
         braking=setup.protocol.braking._replace(max_steps=3)))
@@ -588,7 +592,7 @@ def restraint_forces_by_hand(state: np.ndarray, belt_state: np.ndarray, params: 
 
 
 def test_crash_running_peaks_bound_the_recorded_crash_states():
-    """The running peaks of BrakeCrash-v0 against the crash states the kernel records.
+    """The running peaks of BrakeCrash-v1 against the crash states the kernel records.
 
     With ``render_mode="rgb_array_list"`` every step records the integrator's accepted states
     at least dt / substeps apart (``core.rows.record_*``).  That recording and the peak tracker
@@ -607,7 +611,7 @@ def test_crash_running_peaks_bound_the_recorded_crash_states():
     than the integrator's steps); test_simulator checks convergence of the peaks.
     """
     bw = 76.6 * 9.81
-    env = gym.make("BrakeCrash-v0", render_mode="rgb_array_list",
+    env = gym.make("BrakeCrash-v1", render_mode="rgb_array_list",
                    render_crash_substeps=25).unwrapped
     env.reset(seed=2, options={"time_to_impact": 0.3})
     params = env.params

@@ -67,7 +67,7 @@ def same(a, b) -> bool:
     return a == b
 
 
-@pytest.mark.parametrize(("env_id", "steps"), [("BrakeCrash-v0", 170), ("BrakePosture-v0", 5)])
+@pytest.mark.parametrize(("env_id", "steps"), [("BrakeCrash-v1", 170), ("BrakePosture-v1", 5)])
 def test_vector_env_equals_single_envs_bitwise(env_id, steps):
     acts = actions_for(steps, N)
     expected = single_rollouts(env_id, acts, SEED)
@@ -115,7 +115,7 @@ def test_same_step_autoreset_reports_final_obs_and_info():
     venv = BrakeCrashVectorEnv(num_envs=3, autoreset_mode=AutoresetMode.SAME_STEP,
                                time_to_impact_range=(0.1, 0.2))
     assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
-    single = gym.make("BrakeCrash-v0", time_to_impact_range=(0.1, 0.2)).unwrapped
+    single = gym.make("BrakeCrash-v1", time_to_impact_range=(0.1, 0.2)).unwrapped
     venv.reset(seed=0)
     s_obs, _ = single.reset(seed=0)
     a = np.zeros((3, 6), np.float32)
@@ -162,7 +162,7 @@ def test_step_before_reset_is_refused_in_every_autoreset_mode(cls, mode):
 
 
 @pytest.mark.parametrize("num_envs", [0, -2, 2.5, True, "4", None, 10**12, 1e300])
-@pytest.mark.parametrize("env_id", ["BrakeCrash-v0", "BrakePosture-v0"])
+@pytest.mark.parametrize("env_id", ["BrakeCrash-v1", "BrakePosture-v1"])
 def test_bad_num_envs_is_refused_by_name(env_id, num_envs):
     """True would be one sub-environment, "4" a TypeError deep inside: both are refused."""
     with pytest.raises(ValueError, match=r"num_envs must be a whole number (>= 1|in \[1, )"):
@@ -198,7 +198,7 @@ def test_sb3_adapter_runs_ppo_and_reports_episodes():
 
     from brake_env.envs.sb3 import BrakeSB3VecEnv
 
-    venv = BrakeSB3VecEnv("BrakeCrash-v0", num_envs=4, time_to_impact_range=(0.05, 0.1))
+    venv = BrakeSB3VecEnv("BrakeCrash-v1", num_envs=4, time_to_impact_range=(0.05, 0.1))
     assert isinstance(venv, VecEnv) and venv.num_envs == 4
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(64)
@@ -215,7 +215,7 @@ def test_sb3_adapter_runs_ppo_and_reports_episodes():
 def test_sb3_adapter_terminal_observation_and_posture():
     from brake_env.envs.sb3 import BrakeSB3VecEnv
 
-    venv = BrakeSB3VecEnv("BrakePosture-v0", num_envs=2)
+    venv = BrakeSB3VecEnv("BrakePosture-v1", num_envs=2)
     venv.seed(3)
     venv.reset()
     venv.step_async(np.zeros((2, 6), np.float32))

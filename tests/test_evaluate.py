@@ -1,6 +1,6 @@
 """brake-env evaluate (agents.evaluate): the outputs hold the listed columns and files, the
 regression predictions and study percentiles are those computed independently here, CMA-ES beats
-the random baseline on the same held-out episodes, a BrakeCrash-v0 evaluation writes the time
+the random baseline on the same held-out episodes, a BrakeCrash-v1 evaluation writes the time
 series around the impact, and bad arguments are refused.  No reward value is hard-coded."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from brake_env.risk import paper_risk_map
 
 CRASH_KWARGS = {"time_to_impact_range": (0.2, 0.3)}
 TINY = """\
-BrakePosture-v0:
+BrakePosture-v1:
   n_envs: 4
   policy: 'MlpPolicy'
   normalize: true
@@ -27,7 +27,7 @@ BrakePosture-v0:
   batch_size: 8
   n_epochs: 1
   policy_kwargs: "dict(net_arch=[8])"
-BrakeCrash-v0:
+BrakeCrash-v1:
   n_envs: 4
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
@@ -41,14 +41,14 @@ BrakeCrash-v0:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
-    run_study(out, n=80, seed=0, progress=False)
+    run_study(out, n=300, seed=0, progress=False)
     return out
 
 
 @pytest.fixture(scope="module")
 def random_eval(tmp_path_factory, study):
     return ev.evaluate(tmp_path_factory.mktemp("random"), baseline="random",
-                       env_id="BrakePosture-v0", episodes=8, study_dir=study, seed=0)
+                       env_id="BrakePosture-v1", episodes=8, study_dir=study, seed=0)
 
 
 def test_outputs_hold_the_listed_columns_and_files(random_eval):
@@ -63,7 +63,7 @@ def test_outputs_hold_the_listed_columns_and_files(random_eval):
     for column in ("u_glutei", "u_soleus", "t_F_CF", "episode_return"):
         assert column in frame.columns
     text = (out / "evaluation.md").read_text()
-    assert "random on BrakePosture-v0" in text and "| episode | episode_return" in text
+    assert "random on BrakePosture-v1" in text and "| episode | episode_return" in text
     assert text.count("\n| ") >= 8 + 2
 
 
@@ -99,7 +99,7 @@ def test_predictions_percentiles_and_risks_are_recomputed(random_eval, study):
 
 
 def test_cmaes_beats_random_on_the_same_episodes(tmp_path, random_eval):
-    cma = ev.evaluate(tmp_path, baseline="cmaes", env_id="BrakePosture-v0", episodes=8,
+    cma = ev.evaluate(tmp_path, baseline="cmaes", env_id="BrakePosture-v1", episodes=8,
                       cmaes_evaluations=48)
     assert cma.summary["cmaes_searches"] == 1          # the default context is fixed
     assert list(cma.episodes["seed"]) == list(random_eval.episodes["seed"])
@@ -111,18 +111,18 @@ def test_trained_model_is_evaluated_with_its_environment(tmp_path):
     hp = tmp_path / "ppo.yml"
     hp.write_text(TINY, encoding="utf-8")
     run = tmp_path / "run"
-    tr.train(run, "ppo", "BrakePosture-v0", 16, 0, env_kwargs={"target_pedal_force": 500.0},
+    tr.train(run, "ppo", "BrakePosture-v1", 16, 0, env_kwargs={"target_pedal_force": 500.0},
              hyperparams_file=hp, eval_freq=16, eval_episodes=2, progress=False)
     result = ev.evaluate(tmp_path / "eval", model_dir=run, episodes=2)
-    assert result.env_id == "BrakePosture-v0"
+    assert result.env_id == "BrakePosture-v1"
     assert (result.episodes["target_pedal_force"] == 500.0).all()
     assert result.summary["trained_timesteps"] >= 16
-    with pytest.raises(ev.EvaluationError, match="was trained on BrakePosture-v0"):
-        ev.evaluate(tmp_path / "x", model_dir=run, env_id="BrakeCrash-v0")
+    with pytest.raises(ev.EvaluationError, match="was trained on BrakePosture-v1"):
+        ev.evaluate(tmp_path / "x", model_dir=run, env_id="BrakeCrash-v1")
 
 
 def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
-    result = ev.evaluate(tmp_path, baseline="max", env_id="BrakeCrash-v0", episodes=2,
+    result = ev.evaluate(tmp_path, baseline="max", env_id="BrakeCrash-v1", episodes=2,
                          env_kwargs=CRASH_KWARGS)
     series = pd.read_csv(tmp_path / "timeseries.csv")
     assert list(series.columns) == list(ev.TIMESERIES_COLUMNS)
@@ -139,15 +139,15 @@ def test_crash_evaluation_writes_the_time_series_around_the_impact(tmp_path):
         assert rows["u_vasti"].iloc[0] < 0.5 and rows["u_vasti"].iloc[-1] == 1.0
     # a posture evaluation into the same folder leaves no stale crash time series there
     (tmp_path / "notes.txt").write_text("mine")
-    again = ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v0", episodes=2)
+    again = ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v1", episodes=2)
     assert not (tmp_path / "timeseries.csv").exists() and not (tmp_path / "timeseries.png").exists()
     assert sorted(p.name for p in tmp_path.iterdir() if p.name != "notes.txt") == sorted(
         path.name for path in again.files.values())
-    assert "# Evaluation: max on BrakePosture-v0" in (tmp_path / "evaluation.md").read_text()
+    assert "# Evaluation: max on BrakePosture-v1" in (tmp_path / "evaluation.md").read_text()
     # ... and an evaluation that fails leaves the earlier one as it was
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     with pytest.raises(ValueError, match="target_pedal_forse"):
-        ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v0", episodes=2,
+        ev.evaluate(tmp_path, baseline="max", env_id="BrakePosture-v1", episodes=2,
                     env_kwargs={"target_pedal_forse": 500.0})
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
@@ -156,10 +156,10 @@ def test_trained_crash_policy_gets_its_time_series(tmp_path):
     hp = tmp_path / "ppo.yml"
     hp.write_text(TINY, encoding="utf-8")
     run = tmp_path / "run"
-    tr.train(run, "ppo", "BrakeCrash-v0", 64, 0, env_kwargs=CRASH_KWARGS, hyperparams_file=hp,
+    tr.train(run, "ppo", "BrakeCrash-v1", 64, 0, env_kwargs=CRASH_KWARGS, hyperparams_file=hp,
              eval_freq=64, eval_episodes=2, progress=False)
     result = ev.evaluate(tmp_path / "eval", model_dir=run, episodes=2)
-    assert result.env_id == "BrakeCrash-v0" and result.timeseries is not None
+    assert result.env_id == "BrakeCrash-v1" and result.timeseries is not None
     assert (tmp_path / "eval" / "timeseries.png").is_file()
     # after the neural delay (3 steps) the stimulations follow the observations: a
     # closed-loop policy, not a constant one
@@ -172,12 +172,12 @@ def test_trained_crash_policy_gets_its_time_series(tmp_path):
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["--baseline", "random"], "--baseline needs --env"),
-    (["--baseline", "best", "--env", "BrakePosture-v0"], "invalid choice: 'best'"),
-    (["--env", "BrakePosture-v0"], "give either a trained run directory or --baseline"),
+    (["--baseline", "best", "--env", "BrakePosture-v1"], "invalid choice: 'best'"),
+    (["--env", "BrakePosture-v1"], "give either a trained run directory or --baseline"),
     (["nowhere", "--baseline", "max"], "not both"),
     (["nowhere"], "is not a brake-env train directory"),
-    (["--baseline", "max", "--env", "BrakePosture-v0", "--episodes", "0"], "0 is less than 1"),
-    (["--baseline", "max", "--env", "BrakePosture-v0", "--study", "nostudy"],
+    (["--baseline", "max", "--env", "BrakePosture-v1", "--episodes", "0"], "0 is less than 1"),
+    (["--baseline", "max", "--env", "BrakePosture-v1", "--study", "nostudy"],
      "has no trials.parquet"),
 ])
 def test_bad_arguments_give_clear_errors(tmp_path, capsys, argv, message):

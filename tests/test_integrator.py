@@ -177,7 +177,7 @@ def _fixed_steps(method: int, h: float, y0: np.ndarray, t0: float, duration: flo
 
 
 @pytest.mark.parametrize(("method", "low", "high"),
-                         [(METHOD_ROS2, 1.6, 2.4), (METHOD_ROS34PW2, 2.5, 3.4)])
+                         [(METHOD_ROS2, 1.4, 2.4), (METHOD_ROS34PW2, 2.5, 3.4)])
 @pytest.mark.parametrize("stimulation", [STIMULATION, [0.1, 0.1, 0.1, 0.5, 0.1, 0.1],
                                          [0.2, 0.1, 0.1, 0.3, 0.2, 0.2]])
 def test_observed_order_on_the_model(method, low, high, stimulation):
@@ -186,7 +186,8 @@ def test_observed_order_on_the_model(method, low, high, stimulation):
     2^order.  With steps of 0.25 ms down to 31 us, where the stiff contact modes are resolved:
     at the controller's own steps (2 ms to 0.25 ms) the stiff regime lowers the observed order
     by an amount that changes from one posture to the next (ROS2 1.4-2.1, ROS34PW2 1.6-3.0 over
-    the postures measured, experiments/README.md)."""
+    the postures measured, experiments/README.md).  On v1's stiffer foot contacts (the bottomed
+    heel pad and sole, the pedal pad: issue 24) ROS2's lowest observed order here is 1.50."""
     stimulation = np.asarray(stimulation, dtype=float)
     record = simulate_trial(stimulation, params=ModelParams(), record=True).record
     protocol = trial_setup().protocol
@@ -208,7 +209,8 @@ def test_ros34pw2_is_more_accurate_than_ros2_at_the_same_step():
     reference = _fixed_steps(METHOD_ROS34PW2, 2e-3 / 256, y0, t0, 0.05)
     error = {m: np.abs(_fixed_steps(m, 2e-3, y0, t0, 0.05) - reference)[:18].max()
              for m in (METHOD_ROS2, METHOD_ROS34PW2)}
-    assert error[METHOD_ROS34PW2] < 0.05 * error[METHOD_ROS2], error
+    # 0.05 of ROS2's error on v0; 0.052 on v1's stiffer foot contacts (issue 24)
+    assert error[METHOD_ROS34PW2] < 0.1 * error[METHOD_ROS2], error
 
 
 def test_unknown_method_is_rejected():

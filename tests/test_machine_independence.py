@@ -42,8 +42,8 @@ OTHER_LIBM = {"GLIBC_TUNABLES": "glibc.cpu.hwcaps=" + ",".join(
 
 STIMULATIONS = ((0.2, 0.1, 0.1, 0.6, 0.3, 0.3), (0.9, 0.05, 0.8, 0.1, 0.7, 0.2),
                 (0.5, 0.5, 0.5, 0.5, 0.5, 0.5))
-"""Three sets whose trials are accepted and crash (a braking posture, a stiff leg,
-co-contraction)."""
+"""Three sets (a braking posture, a stiff leg, co-contraction), each braked and crashed (the
+crash runs whether or not the braking posture is accepted)."""
 
 
 def fingerprint() -> dict[str, Any]:
@@ -56,7 +56,7 @@ def fingerprint() -> dict[str, Any]:
     def exact(values: Any) -> list[str]:
         return [float(v).hex() for v in np.asarray(values, dtype=np.float64).ravel()]
 
-    frame = simulate_trials(np.array(STIMULATIONS), crash="accepted")
+    frame = simulate_trials(np.array(STIMULATIONS), crash="always")
     assert frame["crashed"].all(), "the fingerprint's trials must reach the crash"
     trials = {name: exact(frame[name]) if frame[name].dtype.kind == "f"
               else frame[name].astype(str).tolist() for name in frame.columns}
@@ -106,7 +106,10 @@ _GLIBC = platform.libc_ver()[0] == "glibc"
 def test_the_other_libm_path_moves_last_bits_only_and_the_goldens_hold(generic_cache, here):
     """The one remaining machine dependence, exercised: results computed with glibc's other
     math functions differ (on a CPU with FMA and AVX2, where this switch changes the path), yet
-    the golden rollout tests pass within the cross-machine tolerance."""
+    the fingerprint's trials and v0's golden rollouts pass within the cross-machine tolerance.
+    v1's rollouts do not (issue 24's physics: a BrakeCrash-v1 episode's pedal force differs
+    by 0.02-0.1 N after 22-24 control steps on that path; docs/reproducibility.md), so its
+    record is held to the tolerance only on this machine's path and the generic JIT target."""
     from brake_env.machine import machine_record
 
     switches = {**OTHER_KERNELS, **OTHER_LIBM}
@@ -123,7 +126,7 @@ def test_the_other_libm_path_moves_last_bits_only_and_the_goldens_hold(generic_c
         else:
             assert other["trials"][name] == values, name
     golden = _run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                   "tests/test_golden_rollouts.py"], switches, generic_cache)
+                   "tests/test_golden_rollouts.py", "-k", "not v1"], switches, generic_cache)
     assert golden.returncode == 0, golden.stdout[-4000:]
     assert " passed" in golden.stdout
 

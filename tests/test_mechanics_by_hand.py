@@ -28,6 +28,7 @@ import pytest
 from independent_model import (
     BODY_MASS,
     CABIN,
+    CONTACTS,
     HEEL,
     SEGMENT_COMS,
     SEGMENT_MASSES,
@@ -55,6 +56,8 @@ from brake_env.simulator.derivative import (
     D_MUSCLE,
     D_TRUNK_THIGH,
     N_DIAG,
+    SC_PEDAL_X,
+    SC_PEDAL_Y,
     compile_model,
     evaluate,
 )
@@ -79,16 +82,22 @@ MOMENT_ARMS = {   # Table 1 (m): glutei, hamstrings, rectus femoris, vasti, gast
     "ankle": (0.0, 0.0, 0.0, 0.0, -0.053, -0.053),
 }
 
+PEDAL_SURFACE = "pedal" if CONTACTS.pedal_pad else "toepan"
+"""Where the pedal force comes from in the independent model (issue 24's pad, or v0's toepan)."""
+
 
 def far_cabin(model):
-    """The compiled model with every cabin surface 100 m away and the belt anchors 1 km away:
-    no contact with the vehicle, no belt force."""
+    """The compiled model with every cabin surface and the pedal pad 100 m away and the belt
+    anchors 1 km away: no contact with the vehicle, no belt force."""
     surfaces = model.surfaces.copy()
     surfaces[:, SURF_AX] -= 100.0
     surfaces[:, SURF_AY] -= 50.0
+    scalars = model.scalars.copy()
+    scalars[SC_PEDAL_X] -= 100.0
+    scalars[SC_PEDAL_Y] -= 50.0
     belts = model.belts.copy()
     belts[:, BELT_AX] += 1000.0
-    return model._replace(surfaces=surfaces, belts=belts)
+    return model._replace(surfaces=surfaces, belts=belts, scalars=scalars)
 
 
 def momentum(y):
@@ -118,7 +127,8 @@ def crash_trial():
 
 def test_pre_impact_variables_from_the_impact_state(crash_trial):
     """HD: horizontal distance from the right heel point to the toepan's line; HAT COM height
-    above the seat bight; BF: magnitude of the toepan's force on the right foot."""
+    above the seat bight; BF: magnitude of the pedal's force on the right foot (the pad's with
+    ``contacts.pedal_pad``, else the toepan's)."""
     y = crash_trial.impact_state
     q = y[:9]
     heel = world(q, RIGHT_FOOT, *HEEL)
@@ -126,7 +136,7 @@ def test_pre_impact_variables_from_the_impact_state(crash_trial):
     heel_distance = heel[1] / math.tan(toepan) - heel[0]
     hat_com_height = world(q, 0, *SEGMENT_COMS[0])[1] - CABIN.seat_bight[1]
     pedal = sum(f for seg, _, _, _, name, _, f in element_forces(y)
-                if seg == RIGHT_FOOT and name == "toepan")
+                if seg == RIGHT_FOOT and name == PEDAL_SURFACE)
     pre = crash_trial.pre_impact
     assert pre["heel_distance"] == pytest.approx(heel_distance, abs=1e-12)
     assert pre["hat_com_height"] == pytest.approx(hat_com_height, abs=1e-12)
@@ -168,8 +178,8 @@ def test_crash_foot_forces_from_the_foots_newton_equation(stimulation):
             if seg != RIGHT_FOOT:
                 continue
             contact += f
-            rearfoot += f if lx < REARFOOT_END else 0.0
-            pedal += f if name == "toepan" else 0.0
+            rearfoot += f if lx < REARFOOT_END and name != "pedal" else 0.0
+            pedal += f if name == PEDAL_SURFACE else 0.0
         shank_force = FOOT_MASS * (com_accel + np.array([accel, GRAVITY])) - contact
         _, origin = segment_frames(q)
         axis = origin[RIGHT_SHANK] - origin[RIGHT_FOOT]          # ankle -> knee

@@ -438,12 +438,12 @@ def test_activation_rate_hand_values(tables, u, a, expected, slope):
 @pytest.mark.parametrize("reference_deg", [None, 90.0])
 def test_musculotendon_length_hand_values(reference_deg):
     """Table 1 written out, L_MT = L_muscle - sum d phi with the ankle angle measured from the
-    ankle reference: the calibrated default (86.7 deg, SPEC section 10) and SPEC section 2's
+    ankle reference: the calibrated default (61.1 deg, SPEC section 10) and SPEC section 2's
     +90 deg (a foot in line with the shank)."""
     params = ModelParams()
     if reference_deg is None:
-        assert params.muscles.ankle_reference_deg == 86.7
-        reference = math.radians(86.7)
+        assert params.muscles.ankle_reference_deg == 61.1
+        reference = math.radians(61.1)
     else:
         params = params.replace(muscles={"ankle_reference_deg": reference_deg})
         reference = math.pi / 2
@@ -460,7 +460,7 @@ def test_musculotendon_length_hand_values(reference_deg):
     for i, name in enumerate(MUSCLE_NAMES):
         got = musculotendon_length(i, hip, knee, ankle, table, const)
         assert got == pytest.approx(expected[name], rel=1e-14), name
-    # neutral posture: soleus 0.201 + 0.053 reference (0.28425 at pi/2, 0.28120 at 86.7 deg),
+    # neutral posture: soleus 0.201 + 0.053 reference (0.28425 at pi/2, 0.25752 at 61.1 deg),
     # longer than its slack length 0.245
     neutral = musculotendon_length(SOLEUS, 0.0, 0.0, 0.0, table, const)
     assert neutral == pytest.approx(0.201 + 0.053 * reference, rel=1e-14)

@@ -394,7 +394,7 @@ def test_muscle_defaults_match_spec_table_1():
     assert m.see_strain_at_max_force == 0.04
     # [default -> calibrated] SPEC section 2's +90 deg switch became an angle, calibrated
     # against Table 2 (SPEC section 10)
-    assert m.ankle_reference_deg == 86.7 and m.activation_dynamics is True
+    assert m.ankle_reference_deg == 61.1 and m.activation_dynamics is True
 
 
 def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
@@ -402,7 +402,9 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     assert p.passive.joint_damping == 0.5
     assert p.passive.range_of_motion_deg == ((-30.0, 160.0), (-160.0, 5.0), (-60.0, 60.0))
     c = p.contacts
-    assert c.foot_regions == ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 1.0, 8))
+    # [default -> calibrated] the forefoot's elements end at 0.95 of the heel-to-toe line (issue
+    # 24; SPEC section 4's layout ends them at the toe tip)
+    assert c.foot_regions == ((0.0, 0.3, 8), (0.3, 0.6, 6), (0.6, 0.95, 8))
     assert (c.foot_a, c.foot_b, c.foot_c, c.foot_d, c.foot_e) == (8839.0, 1.066, 376.8, 0.4456,
                                                                   0.3896)
     assert (c.thigh_count, c.thigh_extent, c.thigh_offset) == (30, 0.85, 0.07)
@@ -410,9 +412,9 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # [default -> calibrated] back-contact depth and friction v0 (SPEC section 10; SPEC section
     # 4 had (-0.09, 0.08), (-0.10, 0.40) and 0.05 m/s); the published stiffness, damping and
     # friction coefficient stay
-    assert c.back_points == ((-0.194, 0.08), (-0.204, 0.40))
+    assert c.back_points == ((-0.156, 0.08), (-0.166, 0.40))
     assert (c.back_stiffness, c.back_damping) == (19715.0, 1737.5)
-    assert (c.friction, c.friction_velocity) == (1.0, 0.210)
+    assert (c.friction, c.friction_velocity) == (1.0, 0.075)
     b = p.belts
     assert (b.lap_anchor, b.shoulder_anchor) == ((-0.95, 0.10), (-1.10, 0.95))
     # [default changed] the shoulder belt's resultant at mid-sternum; the publication's
@@ -426,11 +428,19 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     assert (b.damping_ratio, b.unloading_ratio) == (0.2, 4.0)
     assert b.damping_onset_force == 100.0   # [default added] no force jump at the lock
     assert (b.lap_stiffness, b.shoulder_stiffness) == (0.0, 0.0)
-    # [default added] seat cushions bottom out beyond the publication's 2 cm
-    assert (c.seat_cushion_travel, c.seat_bottoming_ratio) == (0.020, 1000.0)
+    # [default added] beyond the publication's 2 cm the seat stiffens progressively through its
+    # 95 mm of foam and tissue, to 30 times the cushion's stiffness, then the bone meets the pan
+    # (300 times: v0 had a 1000x plate from 2 cm on), and the feet beyond 10 mm through their
+    # 20 mm of heel pad and sole (issue 24)
+    assert (c.seat_cushion_travel, c.seat_bottoming_ratio) == (0.020, 300.0)
+    assert (c.seat_material_depth, c.seat_densified_ratio) == (0.095, 30.0)
+    assert (c.foot_law_range, c.foot_material_depth, c.foot_bottomed_stiffness) == (
+        0.010, 0.020, 1.0e6)
     lossless = p.with_restraints("hardin2004").belts
     assert lossless.unloading_ratio == 1.0
-    assert p.with_restraints("hardin2004").contacts.seat_bottoming_ratio == 0.0
+    published = p.with_restraints("hardin2004").contacts
+    assert (published.seat_bottoming_ratio, published.seat_densified_ratio,
+            published.foot_bottomed_stiffness, published.pedal_pad) == (0.0, 0.0, 0.0, False)
     assert lossless.damping_ratio == 0.0 and (lossless.lap_stiffness,
                                               lossless.shoulder_stiffness) == (0.0, 0.0)
     assert (lossless.lap_strain_at_reference, lossless.shoulder_strain_at_reference,
@@ -439,11 +449,12 @@ def test_passive_contact_belt_cabin_protocol_defaults_match_spec():
     # section 5 has the bight at (-0.88, 0.17), the seat back 25 deg from vertical and the
     # toepan at 45 deg
     cab = p.cabin
-    assert cab.seat_bight == (-0.831, 0.280) and cab.seat_back_angle_deg == 26.8
-    assert cab.seat_pan_angle_deg == 9.3
+    assert cab.seat_bight == (-0.891, 0.212) and cab.seat_back_angle_deg == 30.6
+    assert cab.seat_pan_angle_deg == 6.2
     assert cab.seat_pan_length == pytest.approx(math.hypot(0.48, 0.12), rel=1e-15)
     assert cab.seat_back_length == pytest.approx(math.hypot(0.275, 0.589), rel=1e-15)
-    assert (cab.toepan_angle_deg, cab.floorpan_length) == (52.0, 0.60)
+    assert (cab.toepan_angle_deg, cab.floorpan_length) == (52.1, 0.60)
+    assert c.pedal_pad and (cab.pedal_along, cab.pedal_standoff) == (0.169, 0.020)
     assert cab.toepan_length == pytest.approx(0.30 * math.sqrt(2.0), rel=1e-15)
     assert (cab.junction_margin, cab.seat_back_extension) == (0.05, 0.25)
     # SPEC section 5's segments from the cabin's numbers (the calibrated defaults move the seat

@@ -13,9 +13,12 @@ import pytest
 from brake_env import half_sine_pulse, simulate_trial
 from brake_env.model.contacts import belt_force
 from brake_env.params import RESTRAINT_PRESETS, ModelParams
+from brake_env.presets import version_defaults
 from brake_env.simulator.derivative import DIAG_NAMES, compile_model
 
 HAT_MASS = 0.678 * 76.6
+V0 = version_defaults("v0")
+"""The defaults of v0, on which the scenarios below were found (issue 24 moved the cabin)."""
 
 
 def _cycle_work(stiffness: float, damping: float, unloading_ratio: float = 1.0
@@ -91,6 +94,8 @@ def test_hardin2004_preset_is_the_publications_lossless_spring():
     assert params.belts.damping_ratio == 0.0 and params.belts.unloading_ratio == 1.0
     assert params.contacts.trunk_thigh_stiffness == 0.0
     assert params.contacts.seat_bottoming_ratio == 0.0
+    assert params.contacts.seat_densified_ratio == 0.0            # the published linear seat
+    assert params.contacts.foot_bottomed_stiffness == 0.0         # and foot law at every depth
     model = compile_model(params)
     assert model.trunk_points.shape == (0, 2)
     # the state derivative's belt law: k = 11120 / (strain L0), F = k (L - L0), no rate term
@@ -255,14 +260,16 @@ def test_hip_seat_height_shows_a_driver_pushed_up_off_the_seat():
     (here by hand from the cabin's numbers): about the thigh elements' 0.07 m offset less the
     cushion's sink for a relaxed driver, and far more for a hip-extensor plank, which the
     publication's HAT COM criterion accepts."""
-    params = ModelParams()
-    relaxed = simulate_trial(np.zeros(6), crash="none")
+    # on v0, whose 20 mm cushion sink and plank stimulation these numbers describe
+    params = V0
+    relaxed = simulate_trial(np.zeros(6), crash="none", params=V0)
     hip = relaxed.impact_state[:2]
     by_hand = _gap_to(params, params.cabin.seat_pan, hip)
     assert relaxed.pre_impact["hip_seat_height"] == pytest.approx(by_hand, abs=1e-12)
     offset, travel = params.contacts.thigh_offset, params.contacts.seat_cushion_travel
     assert offset - travel - 0.005 < by_hand < offset
-    plank = simulate_trial([0.984, 0.898, 0.055, 0.098, 0.719, 0.450], crash="none").pre_impact
+    plank = simulate_trial([0.984, 0.898, 0.055, 0.098, 0.719, 0.450], crash="none",
+                           params=V0).pre_impact
     assert plank["accepted"] and plank["hip_seat_height"] > by_hand + 0.15
 
 
@@ -272,17 +279,19 @@ def test_kinetic_energy_at_impact_shows_a_driver_still_moving():
     the segments of 0.5 m |v_com|^2 + 0.5 I omega^2 from finite differences of the landmarks'
     positions.  A relaxed driver is at rest; a hip-extensor plank, which the publication's
     criteria accept, is falling back at impact."""
+    # on v0, whose plank stimulation this is
     from brake_env.model.body import kinetic_energy, segment_points, segment_table
 
-    params = ModelParams()
+    params = V0
     b = params.body
     bodies = [b.hat, b.thigh, b.shank, b.foot, b.thigh, b.shank, b.foot]
     mass = sum(seg.mass for seg in bodies)
-    q = simulate_trial(np.zeros(6), crash="none").impact_state[:9]
+    q = simulate_trial(np.zeros(6), crash="none", params=V0).impact_state[:9]
     assert kinetic_energy(q, np.r_[0.3, -0.4, np.zeros(7)], segment_table(params)) == \
         pytest.approx(0.5 * mass * 0.25, rel=1e-12)
 
-    plank = simulate_trial([0.9833, 0.9617, 0.0030, 0.0778, 0.6789, 0.2180], crash="none")
+    plank = simulate_trial([0.9833, 0.9617, 0.0030, 0.0778, 0.6789, 0.2180], crash="none",
+                           params=V0)
     q, qd = plank.impact_state[:9], plank.impact_state[9:18]
     h = 1e-6
     com_velocity = (segment_points(q + h * qd, params)["com"]
@@ -293,7 +302,7 @@ def test_kinetic_energy_at_impact_shows_a_driver_still_moving():
                   for seg, v, w in zip(bodies, com_velocity, rates, strict=True))
     assert plank.pre_impact["kinetic_energy"] == pytest.approx(by_hand, rel=1e-6)
     assert plank.pre_impact["accepted"] and plank.pre_impact["kinetic_energy"] > 10.0
-    relaxed = simulate_trial(np.zeros(6), crash="none").pre_impact
+    relaxed = simulate_trial(np.zeros(6), crash="none", params=V0).pre_impact
     assert 0.0 <= relaxed["kinetic_energy"] < 1e-3
 
 
@@ -317,6 +326,7 @@ def test_a_reclined_trunk_lies_on_the_seat_back_not_through_it():
     """Strong hip extensors recline the trunk: with L5 and T4 alone (the publication's back) the
     upper trunk passes through the seat back (the shoulder ends on or behind its surface); the
     shoulder-blade element keeps it in front, about a trunk's depth."""
+    # on v0, whose reclining stimulation this is
     from brake_env.model.body import segment_points
 
     def shoulder_gap(params):
@@ -328,8 +338,8 @@ def test_a_reclined_trunk_lies_on_the_seat_back_not_through_it():
         normal = np.array([-(by - ay), bx - ax]) / length          # forward, into the cabin
         return float((shoulder - np.array([ax, ay])) @ normal)
 
-    assert shoulder_gap(ModelParams()) > 0.10
-    assert shoulder_gap(ModelParams().replace(contacts={"upper_back_height": 0.0})) < 0.02
+    assert shoulder_gap(V0) > 0.10
+    assert shoulder_gap(V0.replace(contacts={"upper_back_height": 0.0})) < 0.02
 
 
 def test_a_body_that_slid_past_the_seat_front_is_not_thrown_out_of_it():
@@ -338,6 +348,7 @@ def test_a_body_that_slid_past_the_seat_front_is_not_thrown_out_of_it():
     half-plane the pan caught the L5 point 0.15 m deep and its bottomed cushion threw the body
     up with meganewtons (lap belt 42 kN, F_AJ 40 kN); the cushion's front face meets it
     instead."""
+    # on v0, whose cushion plate and stimulation this is
     stimulation = [0.776, 0.997, 0.068, 0.064, 0.930, 0.329]
 
     def crash(params):
@@ -345,9 +356,9 @@ def test_a_body_that_slid_past_the_seat_front_is_not_thrown_out_of_it():
         after = slice(r.record.impact_index, None)
         return r.peaks, np.abs(r.record["seat_force_y"][after]).max()
 
-    half_plane, seat_force = crash(ModelParams().replace(contacts={"seat_front_face_depth": 0}))
+    half_plane, seat_force = crash(V0.replace(contacts={"seat_front_face_depth": 0}))
     assert half_plane["seat_penetration"] > 0.12 and seat_force > 1e6
-    block, seat_force = crash(ModelParams())
+    block, seat_force = crash(V0)
     assert block["seat_penetration"] < 0.025 and seat_force < 0.1e6
     assert block["lap_belt_force"] < 0.5 * half_plane["lap_belt_force"]
     assert block["F_AJ"] < 3000.0 < 10 * 3000.0 < half_plane["F_AJ"]

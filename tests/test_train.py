@@ -20,6 +20,7 @@ from agents import train as tr
 from agents.evaluate import evaluate
 from brake_env import ModelParams
 from brake_env.cli import main
+from brake_env.presets import version_defaults
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = """\
@@ -83,7 +84,8 @@ def test_run_directory_holds_model_normalisation_logs_and_record(ppo_runs):
     record = json.loads((out / "run.json").read_text())
     args = record["arguments"]
     assert args["algo"] == "ppo" and args["seed"] == 3 and args["steps"] == 64
-    assert args["params_hash"] == ModelParams().hash
+    # the run records the parameters of the id's version, not today's defaults
+    assert args["params_hash"] == version_defaults("v0").hash != ModelParams().hash
     assert args["hyperparams"]["n_envs"] == 8
     assert record["finished"] and record["num_timesteps"] == summary.num_timesteps
     for key in ("torch", "stable_baselines3", "gymnasium", "numpy", "brake_env"):

@@ -1,6 +1,6 @@
 """The CMA-ES yardstick (agents.yardstick): a reduced search beats the relaxed and random
-baselines on the default BrakePosture-v0 context and its reward is that of a fresh single
-environment bit for bit; the constant-action BrakeCrash-v0 search beats the relaxed constant
+baselines on the default BrakePosture-v1 context and its reward is that of a fresh single
+environment bit for bit; the constant-action BrakeCrash-v1 search beats the relaxed constant
 action on the same seeds and its mean return is reproduced by single environments."""
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def test_posture_result_is_reproduced_by_a_single_env(posture):
     assert np.all((posture.stimulation >= 0.0) & (posture.stimulation <= 1.0))
     assert np.all(np.abs(posture.action) <= 1.0)
     np.testing.assert_array_equal(posture.stimulation, (posture.action + 1.0) / 2.0)
-    env = gym.make("BrakePosture-v0")
+    env = gym.make("BrakePosture-v1")
     env.reset(seed=0)
     _, reward, terminated, _, info = env.step(posture.action)
     env.close()
@@ -78,7 +78,7 @@ def test_constant_crash_search_beats_relaxed_on_the_same_seeds():
     assert best.reward >= relaxed.reward
     assert best.reward == float(np.mean(best.returns))
     # re-evaluate the constant action in single environments on the same seeds
-    env = gym.make("BrakeCrash-v0", **CRASH_KWARGS)
+    env = gym.make("BrakeCrash-v1", **CRASH_KWARGS)
     returns = []
     for seed in CRASH_SEEDS:
         env.reset(seed=seed)

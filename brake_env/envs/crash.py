@@ -574,10 +574,16 @@ class BrakeCrashEnv(gym.Env):
       in their last bits only, within the cross-machine tolerance (docs/reproducibility.md), when
       the starting posture, the integrator's coefficients and the kinetic energy stopped
       depending on the CPU's BLAS and LAPACK kernels; no physics changed.
-    * v1: the crash-fidelity physics of issue 24 (progressive seat law, foot law that
-      stiffens beyond its source data, pedal contact under the ball of the foot,
-      recalibrated cabin); v0 keeps brake-env's defaults of parameter hash
-      e4639343ee9465c2 (preset `v0`).
+      The info gained `peak_foot_penetration` and `pre_impact_pedal_lever_arm` later (issue
+      24), with no number changed.
+    * v1: the crash-fidelity physics of issue 24 (docs/crash_fidelity.md): seat and foot laws
+      that stiffen progressively beyond their published range (no more 20-376 kN seat forces
+      or feet 6 cm in the toepan), the right foot braking on a pedal pad whose force stays
+      square to the sole, and the cabin recalibrated to the braking and the released crash
+      targets together (seat bight (-0.891, 0.212) m, pan 6.2 deg, back 30.6 deg, toepan
+      52.1 deg, ankle reference 61.1 deg).  The crash forces reach the publication's means;
+      the braking postures' spread is narrower than Table 2's.  v0 keeps brake-env's defaults
+      of parameter hash e4639343ee9465c2 (preset `v0`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "rgb_array_list"], "render_fps": 25}

@@ -165,9 +165,12 @@ def _bottoming(c, stiffness: float, damping: float) -> tuple[float, float, float
     """(travel (m), stiffness (N/m), damping (N s/m)) of a seat element's bottoming term: the
     cushion stiffness times ``seat_bottoming_ratio`` and, by the publication's own rule for the
     cushion (critical damping of the same mass share, c = 2 sqrt(k m)), its damping times the
-    square root of the ratio."""
+    square root of the ratio.  It starts where the compressible material ends: at the
+    cushion's travel without the progressive term (v0), at ``seat_material_depth`` with it
+    (the occupant's bone on the pan)."""
     ratio = c.seat_bottoming_ratio
-    return c.seat_cushion_travel, stiffness * ratio, damping * ratio ** 0.5
+    travel = c.seat_material_depth if c.seat_densified_ratio > 0.0 else c.seat_cushion_travel
+    return travel, stiffness * ratio, damping * ratio ** 0.5
 
 
 @inline_kernel

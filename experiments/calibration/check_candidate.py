@@ -5,8 +5,8 @@ numbers): Table 2 and the Achilles force range over larger braking-only studies,
         [--seeds 100 101]
 
 Writes ``check.json`` and ``check.md`` into the run folder (about 5 s per 2000 sets on 2 cores).
-The parameters not calibrated are today's defaults, so the check measures the run's values on
-today's model: its parameter hash is printed with the result.
+The parameters not calibrated are today's defaults (``--version v0``: v0's), so the check
+measures the run's values on that model: its parameter hash is printed with the result.
 
 ``--seated-fit`` checks instead the run's best evaluation (lowest objective in ``history.csv``)
 whose settled relaxed posture also keeps at least ``MIN_THIGH_CONTACT`` elements of each thigh
@@ -34,16 +34,20 @@ from agents.calibration import (
     params_for,
     thighs_on_seat_pan,
 )
+from brake_env.params import ModelParams
+from brake_env.presets import CURRENT_VERSION, VERSIONS, version_defaults
 from brake_env.simulator.trial import simulate_trials
 
 
-def seated_fit_candidate(run: Path, free: tuple) -> tuple[dict[str, float], dict]:
-    """The lowest-objective evaluation of the run whose relaxed posture has at least
-    ``MIN_THIGH_CONTACT`` thigh elements on the seat pan on each side: (values, selection)."""
+def seated_fit_candidate(run: Path, free: tuple, base: ModelParams
+                         ) -> tuple[dict[str, float], dict]:
+    """The lowest-objective evaluation of the run whose relaxed posture (on ``base`` with the
+    run's values) has at least ``MIN_THIGH_CONTACT`` thigh elements on the seat pan on each
+    side: (values, selection)."""
     history = pd.read_csv(run / "history.csv").sort_values("objective", kind="stable")
     for rank, (_, row) in enumerate(history.iterrows(), start=1):
         values = {p.name: float(row[p.name]) for p in free}
-        thighs = thighs_on_seat_pan(params_for([values[p.name] for p in free], free=free))
+        thighs = thighs_on_seat_pan(params_for([values[p.name] for p in free], base, free))
         if min(thighs) >= MIN_THIGH_CONTACT:
             return values, {"rule": f"lowest objective with at least {MIN_THIGH_CONTACT} "
                                     "elements of each thigh on the seat pan at rest",
@@ -52,15 +56,17 @@ def seated_fit_candidate(run: Path, free: tuple) -> tuple[dict[str, float], dict
     raise SystemExit(f"no evaluation in {run / 'history.csv'} meets the seated fit")
 
 
-def check(run: Path, n: int, seeds: list[int], seated_fit: bool = False) -> dict:
+def check(run: Path, n: int, seeds: list[int], seated_fit: bool = False,
+          version: str = CURRENT_VERSION) -> dict:
     result = json.loads((run / "result.json").read_text())
     free = free_parameters_named(result["settings"]["free"])
+    base = version_defaults(version)
     if seated_fit:
-        values, selection = seated_fit_candidate(run, free)
-        params = params_for([values[p.name] for p in free], free=free)
+        values, selection = seated_fit_candidate(run, free, base)
+        params = params_for([values[p.name] for p in free], base, free)
     else:
         values = result["values"]
-        params = params_for([values[p.name] for p in free], free=free)
+        params = params_for([values[p.name] for p in free], base, free)
         selection = {"rule": "best objective", "rank": 1, "objective": result["objective"],
                      "thigh_elements_on_seat_pan": list(thighs_on_seat_pan(params))}
     out = {"run": str(run), "n": n, "params_hash": params.hash, "values": values,
@@ -107,10 +113,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path, help="a calibration run folder (with result.json)")
     parser.add_argument("--n", type=int, default=2000)
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101])
+    parser.add_argument("--version", choices=VERSIONS, default=CURRENT_VERSION,
+                        help="the model the run's values are checked on: an environment "
+                             "version's defaults (default: the current)")
     parser.add_argument("--seated-fit", action="store_true",
                         help="check the best evaluation that also keeps the thighs on the seat pan")
     args = parser.parse_args(argv)
-    out = check(args.run, args.n, args.seeds, args.seated_fit)
+    out = check(args.run, args.n, args.seeds, args.seated_fit, args.version)
     name = "check_seated_fit" if args.seated_fit else "check"
     (args.run / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
     (args.run / f"{name}.md").write_text(markdown(out))

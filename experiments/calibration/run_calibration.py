@@ -3,14 +3,13 @@
 
     python experiments/calibration/run_calibration.py [--out experiments/calibration/run]
         [--trials 400] [--evaluations 250] [--seed 0] [--start probe|defaults] [--toepan-angle]
-        [--at-rest] [--sigma0 S] [--crash]
+        [--at-rest] [--sigma0 S] [--crash] [--forefoot-end] [--start-from RUN]
 
-``--crash`` adds the crash targets the publication released (acceptance counts, Table 3 mean
-peak forces, peaks within 60 ms, dorsiflexion share; issue 24): every candidate then also
-crashes its accepted trials.
-
-Resumable (rerun the same command). Outputs: ``history.csv`` (every evaluation), ``result.json``
-(the best parameters and their statistics, run time), ``sensitivity.csv`` and ``report.md``.
+``--start-from RUN`` starts from the lowest-objective evaluation in RUN's ``history.csv`` (a
+previous round; parameters it did not have start at their defaults).  ``--crash`` adds the
+crash targets the publication released (acceptance counts, Table 3 mean peak forces, peaks
+within 60 ms, dorsiflexion share; issue 24): every candidate then also crashes its accepted
+trials.
 """
 
 from __future__ import annotations
@@ -26,7 +25,9 @@ import numpy as np
 from agents.calibration import (
     ACHILLES_RANGE,
     CRASH_TARGETS,
+    FOREFOOT_END,
     FREE_PARAMETERS,
+    PEDAL_PAD,
     TABLE2,
     TOEPAN_ANGLE,
     FreeParameter,
@@ -100,6 +101,18 @@ def _current_values(free: tuple[FreeParameter, ...]) -> list[float]:
     return [f.read(p) for f in free]
 
 
+def _best_of(run: Path, free: tuple[FreeParameter, ...]) -> list[float]:
+    """The lowest-objective evaluation of ``run/history.csv`` (its values of ``free``; a
+    parameter the run did not have takes today's default)."""
+    import pandas as pd
+
+    history = pd.read_csv(run / "history.csv")
+    best = history.loc[history["objective"].idxmin()]
+    defaults = _current_values(free)
+    return [float(best[p.name]) if p.name in best else d for p, d in zip(free, defaults,
+                                                                          strict=True)]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="experiments/calibration/run")
@@ -115,6 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--at-rest", action="store_true",
                         help="count as accepted only the trials also at rest at impact (kinetic "
                              "energy at most 1 J): a stricter protocol than the publication's")
+    parser.add_argument("--forefoot-end", action="store_true",
+                        help="also calibrate where the forefoot elements end (issue 24)")
+    parser.add_argument("--pedal-pad", action="store_true",
+                        help="brake on the pedal pad (contacts.pedal_pad) and calibrate its place")
+    parser.add_argument("--start-from", default=None, metavar="RUN",
+                        help="start from the best evaluation of a previous run's history.csv")
     parser.add_argument("--crash", action="store_true",
                         help="also crash the accepted trials and fit the released crash targets")
     parser.add_argument("--sigma0", type=float, default=None,
@@ -123,16 +142,24 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     t0 = time.perf_counter()
-    free = FREE_PARAMETERS + ((TOEPAN_ANGLE,) if args.toepan_angle else ())
-    if args.start == "probe":
+    free = (FREE_PARAMETERS + ((TOEPAN_ANGLE,) if args.toepan_angle else ())
+            + ((FOREFOOT_END,) if args.forefoot_end else ())
+            + (PEDAL_PAD if args.pedal_pad else ()))
+    from brake_env.params import ModelParams
+
+    base = ModelParams().replace(contacts={"pedal_pad": True}) if args.pedal_pad else None
+    if args.start_from is not None:
+        start = _best_of(Path(args.start_from), free)
+    elif args.start == "probe":
         start = list(PROBE_START) + [p.default for p in free[len(PROBE_START):]]
     else:
         start = _current_values(free)
-    sigma0 = args.sigma0 if args.sigma0 is not None else 0.2 if args.start == "probe" else 0.08
+    sigma0 = (args.sigma0 if args.sigma0 is not None
+              else 0.2 if args.start == "probe" and args.start_from is None else 0.08)
     at_rest = SETTLED_KINETIC_ENERGY_J if args.at_rest else None
     result = calibrate(out, n_trials=args.trials, seed=args.seed,
                        max_evaluations=args.evaluations, start=start, sigma0=sigma0, free=free,
-                       max_kinetic_energy=at_rest, crash=args.crash)
+                       max_kinetic_energy=at_rest, crash=args.crash, base=base)
     values = [result["values"][p.name] for p in free]
     if args.no_sensitivity:
         import pandas as pd
@@ -140,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         table = pd.DataFrame()
     else:
         table = sensitivity(values, n_trials=args.trials, seed=args.seed, free=free,
-                            max_kinetic_energy=at_rest, crash=args.crash)
+                            max_kinetic_energy=at_rest, crash=args.crash, base=base)
         table.to_csv(out / "sensitivity.csv")
     result["total_wall_time_s"] = time.perf_counter() - t0
     (out / "result.json").write_text(json.dumps(result, indent=2))

@@ -3,7 +3,7 @@
 # --gym-packages brake_env -conf experiments/agents/hyperparams/ppo.yml`.
 # How these were chosen: experiments/agents/README.md ("Tuning").
 
-BrakePosture-v0:
+BrakePosture-v0: &posture
   # One-step episodes: every env step is a whole episode (braking trial + crash, ~25 ms of a
   # core), so a rollout of n_envs x n_steps = 256 episodes is one batch of 256 bandit samples.
   n_envs: 32
@@ -22,7 +22,7 @@ BrakePosture-v0:
   ent_coef: 0.0
   policy_kwargs: "dict(log_std_init=0.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
-BrakeCrash-v0:
+BrakeCrash-v0: &crash
   # 100 Hz control, ~115 steps per episode; 32 rows stepped in one compiled call.
   n_envs: 32
   n_timesteps: !!float 1.2e6
@@ -37,3 +37,7 @@ BrakeCrash-v0:
   clip_range: 0.2
   ent_coef: 0.0
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+
+# v1 (the crash-fidelity physics of issue 24): the same hyperparameters, retuning pending.
+BrakePosture-v1: *posture
+BrakeCrash-v1: *crash

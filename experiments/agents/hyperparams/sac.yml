@@ -3,7 +3,7 @@
 # --gym-packages brake_env -conf experiments/agents/hyperparams/sac.yml`.
 # How these were chosen: experiments/agents/README.md ("Tuning").
 
-BrakePosture-v0:
+BrakePosture-v0: &posture
   # One-step episodes: Q(s, a) is the episode reward itself, a regression on the replay buffer.
   # Tuned (README "Tuning", run sac3): one gradient step per episode, a small initial entropy
   # bonus and a low entropy target, so the policy's noise does not push the mean away from the
@@ -24,7 +24,7 @@ BrakePosture-v0:
   target_entropy: -18.0
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-BrakeCrash-v0:
+BrakeCrash-v0: &crash
   # Tuned after the first full runs (README "BrakeCrash-v0 SAC", runs sac-crash1 to 4): the
   # posture entry's entropy settings (-6.0 -> -4.4), a horizon of about 50 control steps,
   # gamma 0.98, enough to link the posture before impact to the crash peaks (-4.4 -> -3.6),
@@ -45,3 +45,7 @@ BrakeCrash-v0:
   ent_coef: 'auto_0.1'
   target_entropy: -18.0
   policy_kwargs: "dict(net_arch=[256, 256])"
+
+# v1 (the crash-fidelity physics of issue 24): the same hyperparameters, retuning pending.
+BrakePosture-v1: *posture
+BrakeCrash-v1: *crash
