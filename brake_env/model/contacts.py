@@ -64,7 +64,8 @@ BOTTOMING_WIDTH = 0.003
 
 PROGRESSIVE_EXPONENT = 2.0
 """The progressive term's stiffness rises as the square of the compression beyond its onset
-(its force as the cube, the cubic foot laws of crash_contacts_and_pulses.md section 2.3)."""
+(its force as the cube, the cubic foot laws of crash_contacts_and_pulses.md section 2.3);
+:func:`progressive_force` writes the powers out."""
 
 FOOT_LAW_ELEMENT = 0
 """Row of :func:`element_table` whose law the pedal pad uses: the element table starts with
@@ -201,11 +202,12 @@ def progressive_force(p, p_dot, onset, depth, stiffness, damping):
     if stiffness == 0.0 or excess <= 0.0:
         return 0.0, 0.0
     span = depth - onset
-    n = PROGRESSIVE_EXPONENT
     if excess < span:
-        elastic = stiffness * span / (n + 1.0) * (excess / span) ** (n + 1.0)
+        # the cube written out: no libm pow (whose last bits differ between glibc's paths)
+        share = excess / span
+        elastic = stiffness * span / 3.0 * (share * share * share)
     else:
-        elastic = stiffness * (span / (n + 1.0) + excess - span)
+        elastic = stiffness * (span / 3.0 + excess - span)
     return elastic * (1.0 + damping * p_dot), elastic * damping
 
 
