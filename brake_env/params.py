@@ -693,7 +693,7 @@ RESTRAINT_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
   section 10, issue 24).
 - ``hardin2004``: the publication's lossless springs on the substernum, no trunk-thigh contact,
   linear seat cushions without bottoming or front face, the published foot law at every depth,
-  two back elements (SPEC section 4).
+  the toepan as the pedal (no pad), two back elements (SPEC section 4).
 - ``realistic1992``: effective belt stiffness of a 1992 3-point belt at the body, shoulder
   50 kN/m and lap 100 kN/m (restraints.md sections 1.1 and 6), with the default's hysteresis,
   damping, contact and cushions.
