@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from agents.report import EARLY_PEAK_S
+from brake_env.injury import DORSIFLEXION_INJURY_DEG
 from brake_env.params import ModelParams
 from brake_env.simulator.trial import simulate_trials
 
@@ -59,14 +61,13 @@ of the fraction that passes the pedal-force and heel-distance criteria (4,209), 
 fraction points; and of the Table 3 mean peak forces over the accepted trials (N), tolerance
 relative (the issue's 15 %)."""
 
-PEAK_WITHIN_S = 0.060
-"""The publication's peaks "occurred within 60 ms of the vehicle impact"."""
 MIN_PEAK_WITHIN_SHARE = 0.80
-"""Share of crashes whose F_CF and F_AJ peak within :data:`PEAK_WITHIN_S` (issue 24)."""
-DORSIFLEXION_LIMIT_DEG = 45.0
+"""Share of crashes whose F_CF and F_AJ peak within the publication's 60 ms
+(:data:`agents.report.EARLY_PEAK_S`; issue 24)."""
 DORSIFLEXION_SHARE = (0.05, 0.20)
-"""Share of crashes dorsiflexing beyond :data:`DORSIFLEXION_LIMIT_DEG` (the publication:
-roughly 10 %; issue 24 asks for 5-20 %)."""
+"""Share of crashes dorsiflexing beyond the injury threshold
+(:data:`brake_env.injury.DORSIFLEXION_INJURY_DEG`, 45 deg; the publication: roughly 10 %;
+issue 24 asks for 5-20 %)."""
 
 MIN_ACCEPTED_FRACTION = 0.3
 """Below this accepted fraction a candidate is penalised (the statistics become noise)."""
@@ -227,10 +228,10 @@ def crash_statistics(trials: pd.DataFrame) -> dict[str, float]:
     for force in ("F_RF", "F_CF", "F_AJ"):
         out[f"{force}_mean"] = float(crashed[force].mean()) if len(crashed) else math.nan
     for force in ("F_CF", "F_AJ"):
-        out[f"{force}_within_60ms"] = (float((crashed[f"t_{force}"] <= PEAK_WITHIN_S).mean())
+        out[f"{force}_within_60ms"] = (float((crashed[f"t_{force}"] <= EARLY_PEAK_S).mean())
                                        if len(crashed) else math.nan)
     out["dorsiflexion_share"] = (float((crashed["peak_dorsiflexion"]
-                                        > DORSIFLEXION_LIMIT_DEG).mean())
+                                        > DORSIFLEXION_INJURY_DEG).mean())
                                  if len(crashed) else math.nan)
     return out
 

@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from agents.report import EARLY_PEAK_S
+from brake_env.injury import DORSIFLEXION_INJURY_DEG
 from brake_env.params import ModelParams
 from brake_env.simulator.trial import simulate_trials
 
@@ -58,14 +60,6 @@ def variant_params(overrides: dict[str, Any]) -> ModelParams:
     return DEFAULTS.replace(**overrides)
 
 
-PUBLISHED_PEAK_WINDOW = 0.060
-"""Time after impact (s) within which the publication's foot and ankle forces peaked (SPEC
-section 7)."""
-INJURIOUS_DORSIFLEXION = 45.0
-"""Ankle dorsiflexion (deg) beyond which ankle injury is associated (SPEC section 8, Begeman &
-Prasad 1990)."""
-
-
 def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
     """Statistics of a :func:`simulate_trials` frame (N, s after impact, deg, m, fractions);
     ``pulse_duration`` (s) separates peaks within and after the pulse.
@@ -92,8 +86,8 @@ def summarise(df: pd.DataFrame, pulse_duration: float) -> dict[str, float]:
         row[f"t_{peak}_median"] = float(a.loc[a[peak] > 0.0, f"t_{peak}"].median())
     for peak in ("F_CF", "F_AJ"):
         row[f"{peak}_in_pulse"] = float((a[f"t_{peak}"] <= pulse_duration).mean())
-        row[f"{peak}_in_60ms"] = float((a[f"t_{peak}"] <= PUBLISHED_PEAK_WINDOW).mean())
-    row["dorsiflexion_over_45"] = float((a.peak_dorsiflexion > INJURIOUS_DORSIFLEXION).mean())
+        row[f"{peak}_in_60ms"] = float((a[f"t_{peak}"] <= EARLY_PEAK_S).mean())
+    row["dorsiflexion_over_45"] = float((a.peak_dorsiflexion > DORSIFLEXION_INJURY_DEG).mean())
     row["heel_loaded"] = float((a.F_RF > 0.0).mean())
     row["torso_pitch_median"] = float(a.torso_pitch.median())
     row["torso_pitch_p95"] = float(np.percentile(a.torso_pitch, 95))
@@ -130,5 +124,4 @@ def crash_sensitivity(n: int = 400, seed: int = 0,
     return pd.DataFrame(rows)
 
 
-__all__ = ["INJURIOUS_DORSIFLEXION", "PUBLISHED_PEAK_WINDOW", "VARIANTS", "crash_sensitivity",
-           "summarise", "variant_params"]
+__all__ = ["VARIANTS", "crash_sensitivity", "summarise", "variant_params"]

@@ -102,6 +102,7 @@ EXTREME_RULES = ("seat_force_95", "seat_penetration", "foot_penetration", "torso
                  "hip_excursion", "shoulder_belt_force", "foot_load_in_pulse")
 """Keys of the rules whose most extreme crash is drawn, in this order, until five are."""
 N_EXTREMES = 5
+_RULES = {rule.key: rule for rule in PLAUSIBILITY_RULES}
 
 
 class Extreme(NamedTuple):
@@ -146,6 +147,11 @@ def _values(data: pd.DataFrame, rule: PlausibilityRule) -> np.ndarray | None:
     return np.max(times, axis=0) * rule.scale
 
 
+def _trial_ids(data: pd.DataFrame) -> np.ndarray:
+    """Each row's trials.parquet ``trial`` (the index where a frame lacks the column)."""
+    return (data["trial"] if "trial" in data else data.index).to_numpy()
+
+
 def _beyond(values: np.ndarray, low: float, high: float) -> np.ndarray:
     """How far each value lies beyond the limits (negative inside).  A value -inf (no peak)
     under a limit -inf gives NaN on that side, which fmax passes over."""
@@ -160,7 +166,7 @@ def plausibility_table(trials: pd.DataFrame, params: ModelParams | None,
     rule's ``required_share``.  A column the study lacks, or a limit from an unreadable
     parameter record: ``recorded`` False, no numbers.  ``pulse_duration`` in s."""
     data = crashed_trials(trials)
-    ids = (data["trial"] if "trial" in data else data.index).to_numpy()
+    ids = _trial_ids(data)
     rows = []
     for rule in PLAUSIBILITY_RULES:
         high = _high(rule, params, pulse_duration)
@@ -189,13 +195,12 @@ def extreme_trials(trials: pd.DataFrame, params: ModelParams | None, pulse_durat
     """The ``count`` crashes to draw: by each rule of :data:`EXTREME_RULES` in turn (those
     recorded), the crash farthest beyond its limit that is not drawn for an earlier rule."""
     data = crashed_trials(trials)
-    ids = (data["trial"] if "trial" in data else data.index).to_numpy()
-    rules = {r.key: r for r in PLAUSIBILITY_RULES}
+    ids = _trial_ids(data)
     chosen: list[Extreme] = []
     for key in EXTREME_RULES:
         if len(chosen) == count:
             break
-        rule = rules[key]
+        rule = _RULES[key]
         values, high = _values(data, rule), _high(rule, params, pulse_duration)
         if values is None or math.isnan(high):
             continue
@@ -262,7 +267,7 @@ def plausibility_markdown(table: pd.DataFrame,
            "[tables/plausibility.csv](tables/plausibility.csv).\n"]
     rows, failed, missing = [], [], []
     for r in table.to_dict("records"):
-        rule = next(p for p in PLAUSIBILITY_RULES if p.key == r["rule"])
+        rule = _RULES[r["rule"]]
         required = _pct(r["required_share"])
         if not r["recorded"]:
             limit = _limit_text(rule, r["low"], r["high"]) if math.isfinite(r["high"]) \

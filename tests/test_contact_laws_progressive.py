@@ -24,7 +24,6 @@ from brake_env.model.contacts import (
     EL_PROGRESSIVE_STIFFNESS,
     LAW_FOOT,
     LAW_LINEAR,
-    PROGRESSIVE_EXPONENT,
     element_table,
     pedal_contact,
     progressive_force,
@@ -70,7 +69,7 @@ FOOT_TERM = (0.010, 0.020, 1.0e6, 1.0)
 
 def test_the_progressive_term_is_the_hand_integral_of_its_stiffness():
     onset, depth, k, _ = SEAT_TERM
-    n = PROGRESSIVE_EXPONENT
+    n = 2.0                       # the stiffness rises as the square of the compression
     span = depth - onset
     for p in (0.0, 0.01, 0.02, 0.03, 0.06, 0.095, 0.12):
         e = p - onset

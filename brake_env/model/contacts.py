@@ -62,11 +62,6 @@ BOTTOMING_WIDTH = 0.003
 """Penetration (m) beyond the cushion travel over which the bottoming stiffness builds up
 (quadratic onset: force and stiffness stay continuous, so the stiff integrator sees no kink)."""
 
-PROGRESSIVE_EXPONENT = 2.0
-"""The progressive term's stiffness rises as the square of the compression beyond its onset
-(its force as the cube, the cubic foot laws of crash_contacts_and_pulses.md section 2.3);
-:func:`progressive_force` writes the powers out."""
-
 FOOT_LAW_ELEMENT = 0
 """Row of :func:`element_table` whose law the pedal pad uses: the element table starts with
 the right foot's elements, and every foot element has the same law."""
@@ -192,12 +187,12 @@ def bottoming_force(p, p_dot, travel, stiffness, damping):
 def progressive_force(p, p_dot, onset, depth, stiffness, damping):
     """Force (N) and dF/dp_dot (N s/m) that a compressed layer adds at penetration p (m) and
     rate p_dot (m/s) beyond the range of the element's own law: zero up to ``onset``; from there
-    the added stiffness rises as ((p - onset) / (depth - onset))^n (n =
-    :data:`PROGRESSIVE_EXPONENT`) to ``stiffness`` (N/m) at ``depth``, the material's full
-    compression, and stays at it beyond (bone on the pan or floor); the elastic force E(p) is
-    its integral, continuous with continuous slope.  Hunt-Crossley damping E(p) (1 + h p_dot)
-    (h = ``damping``, s/m): no force jump at the onset, and a loss that grows with the impact
-    speed (foam, heel pad).  Stiffness 0: none."""
+    the added stiffness rises as ((p - onset) / (depth - onset))^2 to ``stiffness`` (N/m) at
+    ``depth``, the material's full compression, and stays at it beyond (bone on the pan or
+    floor); the elastic force E(p) is its integral, a cube as in the cubic foot laws of
+    crash_contacts_and_pulses.md section 2.3, continuous with continuous slope.  Hunt-Crossley
+    damping E(p) (1 + h p_dot) (h = ``damping``, s/m): no force jump at the onset, and a loss
+    that grows with the impact speed (foam, heel pad).  Stiffness 0: none."""
     excess = p - onset
     if stiffness == 0.0 or excess <= 0.0:
         return 0.0, 0.0
