@@ -134,7 +134,9 @@ def test_small_study_end_to_end(reference):
     assert set(study["versions"]) >= {"brake_env", "numpy", "numba", "python"}
     t = study["timing"]
     assert t["wall_time_s"] > 0 and t["trials_per_second"] > 0
-    assert 0.5 < t["simulation_fraction"] <= 1.0
+    # a share of wall-clock time: recorded, not a speed check (it falls with load and with cold
+    # caches; experiments/README.md measures it on an idle machine)
+    assert 0.0 < t["simulation_fraction"] <= 1.0
     assert t["trials_simulated"] == N and t["chunks_computed"] == 5
     assert t["total_wall_time_s"] == pytest.approx(t["wall_time_s"])
     import hashlib
